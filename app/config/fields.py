@@ -1,0 +1,28 @@
+"""Field helpers that attach the allowed range or choices to a dataclass field."""
+
+from __future__ import annotations
+
+from dataclasses import field
+from typing import Any
+
+
+def num(default: float | int, lo: float | None = None, hi: float | None = None, doc: str = "") -> Any:
+    """A number with an inclusive allowed range."""
+    return field(default=default, metadata={"min": lo, "max": hi, "doc": doc})
+
+
+def vec(default: tuple, lo: float | None = None, hi: float | None = None, doc: str = "") -> Any:
+    """A fixed-length list of numbers (its length is the default's); each item within [lo, hi]."""
+    return field(default=tuple(default), metadata={"min": lo, "max": hi, "len": len(default), "doc": doc})
+
+
+def choice(default: str, choices: tuple[str, ...], doc: str = "") -> Any:
+    return field(default=default, metadata={"choices": choices, "doc": doc})
+
+
+def text(default: str, doc: str = "") -> Any:
+    return field(default=default, metadata={"doc": doc})
+
+
+def section(cls: type) -> Any:
+    return field(default_factory=cls)
