@@ -40,5 +40,7 @@ def emit(args: argparse.Namespace, result: dict[str, Any], human: str | None = N
 def emit_error(args: argparse.Namespace, exc: Exception) -> int:
     print(f"error: {exc}", file=sys.stderr)
     if getattr(args, "json", False):
-        sys.stdout.write(json.dumps({"ok": False, "error": str(exc), "error_type": type(exc).__name__}) + "\n")
+        sys.stdout.write(
+            json.dumps({"ok": False, "error": str(exc), "error_type": type(exc).__name__}) + "\n"
+        )
     return 2

@@ -20,13 +20,17 @@ def resolve_profile_path(name_or_path: str | Path) -> Path:
     candidate = Path(name_or_path)
     if candidate.suffix == ".toml" or candidate.exists() or "/" in str(name_or_path):
         if not candidate.is_file():
-            raise ConfigError(f"profile file {candidate} does not exist: give a path to a .toml file "
-                              f"or a name from {PROFILES_DIR} ({', '.join(available_profiles())})")
+            raise ConfigError(
+                f"profile file {candidate} does not exist: give a path to a .toml file "
+                f"or a name from {PROFILES_DIR} ({', '.join(available_profiles())})"
+            )
         return candidate
     path = PROFILES_DIR / f"{name_or_path}.toml"
     if not path.is_file():
-        raise ConfigError(f"no profile named {name_or_path!r} in {PROFILES_DIR}: "
-                          f"choose one of {', '.join(available_profiles())} or give a path to a .toml file")
+        raise ConfigError(
+            f"no profile named {name_or_path!r} in {PROFILES_DIR}: "
+            f"choose one of {', '.join(available_profiles())} or give a path to a .toml file"
+        )
     return path
 
 
@@ -60,8 +64,10 @@ def build(cls: type, raw: dict[str, Any], path: Path, prefix: str):
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         key = prefix + unknown[0]
-        raise ConfigError(f"{path}: unknown key {key!r} (value {raw[unknown[0]]!r}); "
-                          f"allowed keys here: {', '.join(sorted(fields))}")
+        raise ConfigError(
+            f"{path}: unknown key {key!r} (value {raw[unknown[0]]!r}); "
+            f"allowed keys here: {', '.join(sorted(fields))}"
+        )
     values = {}
     for name, value in raw.items():
         values[name] = _check(hints[name], fields[name], value, path, prefix + name)
@@ -91,11 +97,14 @@ def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path, key: str) ->
             _check_range(v, meta, path, key, value)
         return tuple(item_type(v) for v in value)
     if not _is_type(value, hint):
-        raise ConfigError(f"{path}: {key} = {value!r} has the wrong type: expected {hint.__name__}, "
-                          f"got {type(value).__name__}")
+        raise ConfigError(
+            f"{path}: {key} = {value!r} has the wrong type: expected {hint.__name__}, "
+            f"got {type(value).__name__}"
+        )
     if "choices" in meta and value not in meta["choices"]:
-        raise ConfigError(f"{path}: {key} = {value!r} is not allowed: choose one of "
-                          f"{', '.join(map(repr, meta['choices']))}")
+        raise ConfigError(
+            f"{path}: {key} = {value!r} is not allowed: choose one of {', '.join(map(repr, meta['choices']))}"
+        )
     _check_range(value, meta, path, key, value)
     return hint(value) if hint is float else value
 

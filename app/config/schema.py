@@ -16,7 +16,9 @@ class ArmConfig:
     host: str = text("127.0.0.2", "robot IP (real cell only)")
     connect_timeout_s: float = num(3.0, 0.1, 60.0)
     home_joints_rad: tuple[float, ...] = vec((0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0), -6.3, 6.3)
-    tcp_offset_m: tuple[float, ...] = vec((0.0, 0.0, 0.2), -0.5, 0.5, "flange -> fingertip centre, flange frame")
+    tcp_offset_m: tuple[float, ...] = vec(
+        (0.0, 0.0, 0.2), -0.5, 0.5, "flange -> fingertip centre, flange frame"
+    )
     servo_lookahead_s: float = num(0.1, 0.03, 0.2, "servoL lookahead_time (real cell)")
     servo_gain: float = num(300.0, 100.0, 2000.0, "servoL gain (real cell)")
     joint_speed_limit_radps: float = num(3.14, 0.01, 3.14)

@@ -62,7 +62,7 @@ def _inv(t: np.ndarray) -> np.ndarray:
 
 def inverse_all(t_base_flange: np.ndarray) -> list[np.ndarray]:
     """All closed-form solutions (up to 8), each wrapped to (-pi, pi]. Raises PlanningError if none."""
-    d1, d4, d5, d6 = DH_D[0], DH_D[3], DH_D[4], DH_D[5]
+    d4, d6 = DH_D[3], DH_D[5]
     a2, a3 = DH_A[1], DH_A[2]
     t06 = np.asarray(t_base_flange, dtype=float)
     p05 = t06 @ np.array([0.0, 0.0, -d6, 1.0])
@@ -108,11 +108,12 @@ def inverse_all(t_base_flange: np.ndarray) -> list[np.ndarray]:
                 th4 = np.arctan2(t34[1, 0], t34[0, 0])
                 q = np.array([th1, th2, th3, th4, th5, th6])
                 solutions.append(np.arctan2(np.sin(q), np.cos(q)))
-    del d1
     if not solutions:
         why = reasons[0] if reasons else "no solution"
-        raise PlanningError(f"no inverse kinematics for the flange at {np.round(t06[:3, 3], 4).tolist()} m: "
-                            f"{why}; choose a target inside the UR5e's reach (0.85 m) away from singularities")
+        raise PlanningError(
+            f"no inverse kinematics for the flange at {np.round(t06[:3, 3], 4).tolist()} m: "
+            f"{why}; choose a target inside the UR5e's reach (0.85 m) away from singularities"
+        )
     return solutions
 
 
@@ -144,7 +145,9 @@ def inverse(t_base_flange: np.ndarray, q_near: np.ndarray, max_jump_rad: float |
         if cost < best_cost:
             best, best_cost = cand, cost
     if best is None:
-        raise PlanningError("every inverse kinematics solution violates the joint limits: choose another target")
+        raise PlanningError(
+            "every inverse kinematics solution violates the joint limits: choose another target"
+        )
     if max_jump_rad is not None and best_cost > max_jump_rad:
         raise PlanningError(
             f"the nearest inverse kinematics solution needs a {np.degrees(best_cost):.1f} deg joint jump "
