@@ -124,5 +124,5 @@ def rot_z(angle: float) -> np.ndarray:
 
 def rotation_angle_between(rot_a: np.ndarray, rot_b: np.ndarray) -> float:
     """Geodesic angle (rad) between two rotation matrices."""
-    c = (np.trace(rot_a.T @ rot_b) - 1.0) / 2.0
-    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+    q = matrix_to_quat(rot_a.T @ rot_b)  # via the quaternion: arccos of the trace loses precision near 0
+    return float(2.0 * np.arctan2(np.linalg.norm(q[1:]), abs(q[0])))

@@ -1,0 +1,95 @@
+"""Profile validation: every error names the file, the key, the value and what is allowed."""
+
+from pathlib import Path
+
+import pytest
+
+from app.config import load_profile, resolve_profile_path
+from app.errors import ConfigError
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    return path
+
+
+def test_default_profile_loads_with_hash():
+    profile = load_profile("sim")
+    assert profile.kind == "sim"
+    assert profile.source_path.endswith("profiles/sim.toml")
+    assert len(profile.source_hash) == 16
+
+
+def test_every_shipped_profile_loads():
+    for path in sorted((Path(__file__).parents[1] / "profiles").glob("*.toml")):
+        assert load_profile(path).name
+
+
+def test_unknown_key_names_file_key_value_and_allowed(tmp_path):
+    path = write(tmp_path, "[arm]\nspeeed = 3\n")
+    with pytest.raises(ConfigError) as err:
+        load_profile(path)
+    msg = str(err.value)
+    assert str(path) in msg and "'arm.speeed'" in msg and "3" in msg and "allowed keys" in msg
+    assert "tcp_offset_m" in msg
+
+
+def test_unknown_section(tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown key 'armm'"):
+        load_profile(write(tmp_path, '[armm]\nhost = "x"\n'))
+
+
+def test_wrong_type(tmp_path):
+    path = write(tmp_path, '[gripper]\nport = "502"\n')
+    with pytest.raises(ConfigError) as err:
+        load_profile(path)
+    msg = str(err.value)
+    assert "gripper.port" in msg and "'502'" in msg and "expected int" in msg and str(path) in msg
+
+
+def test_bool_is_not_a_number(tmp_path):
+    with pytest.raises(ConfigError, match="wrong type"):
+        load_profile(write(tmp_path, "[motion]\nmax_speed_mps = true\n"))
+
+
+def test_out_of_range(tmp_path):
+    path = write(tmp_path, "[gripper]\ngrip_force_n = 500\n")
+    with pytest.raises(ConfigError) as err:
+        load_profile(path)
+    msg = str(err.value)
+    assert "gripper.grip_force_n" in msg and "500" in msg and "allowed [1.0, 120.0]" in msg
+
+
+def test_bad_choice(tmp_path):
+    with pytest.raises(ConfigError, match=r"kind = 'robot' is not allowed: choose one of 'sim', 'real'"):
+        load_profile(write(tmp_path, 'kind = "robot"\n'))
+
+
+def test_vector_length_and_items(tmp_path):
+    with pytest.raises(ConfigError, match=r"arm.tcp_offset_m = \[0.0, 0.2\] must have exactly 3 items"):
+        load_profile(write(tmp_path, "[arm]\ntcp_offset_m = [0.0, 0.2]\n"))
+    with pytest.raises(ConfigError, match="must be a list of float"):
+        load_profile(write(tmp_path, '[arm]\ntcp_offset_m = [0.0, "a", 0.2]\n'))
+
+
+def test_section_must_be_table(tmp_path):
+    with pytest.raises(ConfigError, match="must be a table"):
+        load_profile(write(tmp_path, "arm = 3\n"))
+
+
+def test_invalid_toml_names_file(tmp_path):
+    path = write(tmp_path, "[arm\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_profile(path)
+
+
+def test_unknown_profile_name_lists_choices():
+    with pytest.raises(ConfigError) as err:
+        resolve_profile_path("nope")
+    assert "no profile named 'nope'" in str(err.value) and "sim" in str(err.value)
+
+
+def test_missing_profile_file(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        resolve_profile_path(tmp_path / "missing.toml")
