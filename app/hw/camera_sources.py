@@ -1,0 +1,216 @@
+"""Where the camera grabber gets its images: a V4L2 device, or a video file / image folder standing in.
+
+Each source has ``open()`` (HardwareError when it cannot), ``grab()`` (True when a frame was captured;
+blocks until the next one) and ``retrieve()`` (the BGR image of the last grab, or None). File sources
+are paced at ``camera.fps`` like a camera's frame clock and can loop; ``ended`` is True once a non-looping
+source ran out, so the grabber knows a reopen will not help.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from app.config.schema import CameraConfig
+from app.errors import ConfigError, HardwareError
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff")
+MJPG = cv2.VideoWriter_fourcc(*"MJPG")
+
+
+def fourcc_text(code: float) -> str:
+    value = int(code)
+    return "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4)).strip("\0") or "?"
+
+
+class Pacer:
+    """Releases one frame per period on the monotonic clock; a late consumer skips, never bursts."""
+
+    def __init__(self, fps: float, stop: threading.Event) -> None:
+        self.period_s = 1.0 / fps
+        self._stop = stop
+        self._next_s: float | None = None
+
+    def wait(self) -> bool:
+        """Sleep until the next frame instant; False when asked to stop meanwhile."""
+        now = time.monotonic()
+        if self._next_s is None or now - self._next_s > self.period_s:
+            self._next_s = now  # first frame, or fell behind: restart the clock instead of bursting
+        delay = self._next_s - now
+        if delay > 0 and self._stop.wait(delay):
+            return False
+        self._next_s += self.period_s
+        return not self._stop.is_set()
+
+
+class V4L2Source:
+    """A USB camera through OpenCV's V4L2 backend, mode requested at open time."""
+
+    def __init__(self, cfg: CameraConfig, stop: threading.Event) -> None:
+        self.cfg = cfg
+        self.device: int | str = int(cfg.device) if cfg.device.isdigit() else cfg.device
+        self.description = f"V4L2 camera {cfg.device}"
+        self.ended = False
+        self.size_px = (cfg.width_px, cfg.height_px)
+        self.mode = ""
+        self._cap: cv2.VideoCapture | None = None
+
+    def open(self) -> None:
+        params = [
+            cv2.CAP_PROP_FOURCC, MJPG,
+            cv2.CAP_PROP_FRAME_WIDTH, self.cfg.width_px,
+            cv2.CAP_PROP_FRAME_HEIGHT, self.cfg.height_px,
+            cv2.CAP_PROP_FPS, round(self.cfg.fps),
+            cv2.CAP_PROP_BUFFERSIZE, 1,
+        ]  # fmt: skip
+        cap = cv2.VideoCapture(self.device, cv2.CAP_V4L2, params)
+        if not cap.isOpened():
+            cap.release()
+            raise HardwareError(
+                f"cannot open camera {self.cfg.device} with V4L2: check that it is plugged in "
+                f"(ls /dev/v4l/by-id), that no other program uses it, and that you are in the video group"
+            )
+        # The driver may substitute the nearest mode it supports: read back what we really got.
+        width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.size_px = (width, height)
+        self.mode = (
+            f"{width}x{height} {fourcc_text(cap.get(cv2.CAP_PROP_FOURCC))} "
+            f"{cap.get(cv2.CAP_PROP_FPS):.0f} fps, {int(cap.get(cv2.CAP_PROP_BUFFERSIZE))} buffer(s)"
+        )
+        if (width, height) != (self.cfg.width_px, self.cfg.height_px):
+            log.warning(
+                "camera %s gave %dx%d instead of the requested %dx%d",
+                self.cfg.device, width, height, self.cfg.width_px, self.cfg.height_px,
+            )  # fmt: skip
+        self._cap = cap
+
+    def grab(self) -> bool:
+        return self._cap is not None and self._cap.grab()
+
+    def retrieve(self) -> np.ndarray | None:
+        if self._cap is None:
+            return None
+        ok, image = self._cap.retrieve()
+        return image if ok else None
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class VideoFileSource:
+    """A video file replayed at ``camera.fps`` (not the file's own rate), optionally looping."""
+
+    def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool) -> None:
+        self.path = Path(cfg.device)
+        self.loop = loop
+        self.description = f"video file {self.path}"
+        self.ended = False
+        self.size_px = (cfg.width_px, cfg.height_px)
+        self.mode = ""
+        self._pacer = Pacer(cfg.fps, stop)
+        self._cap: cv2.VideoCapture | None = None
+        self._image: np.ndarray | None = None
+
+    def open(self) -> None:
+        cap = cv2.VideoCapture(str(self.path))
+        if not cap.isOpened():
+            cap.release()
+            raise HardwareError(f"cannot open the video file {self.path}: check camera.device and the codec")
+        self.size_px = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        self.mode = f"{self.size_px[0]}x{self.size_px[1]} file at {1.0 / self._pacer.period_s:g} fps"
+        self._cap, self.ended = cap, False
+
+    def grab(self) -> bool:
+        if self._cap is None or self.ended or not self._pacer.wait():
+            return False
+        ok, image = self._cap.read()
+        if not ok and self.loop:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            ok, image = self._cap.read()
+        if not ok:
+            self.ended = not self.loop
+            self._image = None
+            return False
+        self._image = image
+        return True
+
+    def retrieve(self) -> np.ndarray | None:
+        return self._image
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class ImageFolderSource:
+    """The images of a folder in name order, at ``camera.fps``; an unreadable file is a failed grab."""
+
+    def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool) -> None:
+        self.path = Path(cfg.device)
+        self.loop = loop
+        self.description = f"image folder {self.path}"
+        self.ended = False
+        self.size_px = (cfg.width_px, cfg.height_px)
+        self.mode = ""
+        self._pacer = Pacer(cfg.fps, stop)
+        self._files: list[Path] = []
+        self._index = 0
+        self._image: np.ndarray | None = None
+
+    def open(self) -> None:
+        if not self.path.is_dir():
+            raise HardwareError(f"the image folder {self.path} does not exist: check camera.device")
+        files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise HardwareError(f"the image folder {self.path} holds no images ({', '.join(IMAGE_SUFFIXES)})")
+        first = cv2.imread(str(files[0]), cv2.IMREAD_COLOR)
+        if first is None:
+            raise HardwareError(f"cannot read the image {files[0]}: check the file")
+        self.size_px = (first.shape[1], first.shape[0])
+        self.mode = (
+            f"{self.size_px[0]}x{self.size_px[1]}, {len(files)} images at {1 / self._pacer.period_s:g} fps"
+        )
+        self._files, self._index, self.ended = files, 0, False
+
+    def grab(self) -> bool:
+        if self.ended or not self._files or not self._pacer.wait():
+            return False
+        if self._index >= len(self._files):
+            if not self.loop:
+                self.ended = True
+                return False
+            self._index = 0
+        path = self._files[self._index]
+        self._index += 1
+        self._image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        return self._image is not None
+
+    def retrieve(self) -> np.ndarray | None:
+        return self._image
+
+    def close(self) -> None:
+        self._files = []
+
+
+def make_source(cfg: CameraConfig, stop: threading.Event, loop: bool):
+    """The frame source for ``camera.source``; the twin's camera lives in app.sim, not here."""
+    if cfg.source == "usb":
+        return V4L2Source(cfg, stop)
+    if cfg.source == "file":
+        if Path(cfg.device).is_dir():
+            return ImageFolderSource(cfg, stop, loop)
+        return VideoFileSource(cfg, stop, loop)
+    raise ConfigError(
+        f"camera.source = {cfg.source!r} is not a real camera: UsbCamera handles 'usb' and 'file' "
+        f"(the twin's camera is built by app.sim)"
+    )
