@@ -6,7 +6,7 @@ Later capabilities add their own sections here (collection, training, controller
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from app.config.fields import choice, num, section, text, vec
 
@@ -15,7 +15,9 @@ from app.config.fields import choice, num, section, text, vec
 class ArmConfig:
     host: str = text("127.0.0.2", "robot IP (real cell only)")
     connect_timeout_s: float = num(3.0, 0.1, 60.0)
-    home_joints_rad: tuple[float, ...] = vec((0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0), -6.3, 6.3)
+    home_joints_rad: tuple[float, ...] = vec(
+        (-0.0747, -1.6899, 1.7151, -1.596, -1.5708, -0.0747), -6.3, 6.3, "TCP 25 cm above the object, tool down"
+    )
     tcp_offset_m: tuple[float, ...] = vec(
         (0.0, 0.0, 0.2), -0.5, 0.5, "flange -> fingertip centre, flange frame"
     )
@@ -78,7 +80,7 @@ class SceneConfig:
     """The twin's scene; the same twin can run randomised scenes from these."""
 
     object: str = choice("cube", ("cube", "cylinder", "prism", "bottle"))
-    object_xy_m: tuple[float, ...] = vec((0.0, -0.45), -1.0, 1.0, "object centre on the table, base frame")
+    object_xy_m: tuple[float, ...] = vec((-0.45, -0.1), -1.0, 1.0, "object centre on the table, base frame")
     object_yaw_deg: float = num(0.0, -180.0, 180.0)
     light_pos_m: tuple[float, ...] = vec((0.3, -0.4, 1.5), -5.0, 5.0)
     light_intensity: float = num(0.8, 0.0, 2.0)
@@ -93,6 +95,164 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class TrainConfig:
+    """[train]: the pose-correction network's training run (app/learn)."""
+
+    epochs: int = num(200, 1, 100000, "upper bound; early stopping usually ends the run first")
+    batch_size: int = num(64, 1, 4096)
+    lr: float = num(1e-4, 1e-7, 1.0, "Adam learning rate")
+    lr_decay_factor: float = num(0.5, 0.01, 1.0, "lr multiplier on a validation plateau")
+    lr_patience_epochs: int = num(5, 1, 10000, "epochs without improvement before the lr is cut")
+    early_stop_patience_epochs: int = num(15, 1, 100000, "epochs without improvement before stopping")
+    min_delta: float = num(0.001, 0.0, 0.5, "relative val-loss improvement that counts (0.001 = 0.1 %)")
+    input_size_px: int = num(64, 16, 512, "network input side, a multiple of 16 (64 or 128)")
+    arch: str = text("paper", "'paper' or 'paper+opt+...' with opts coordconv, bn, rot6d, yaw")
+    dropout: float = num(0.1, 0.0, 0.9, "dropout after each hidden fully connected layer")
+    rotation_loss_weight: float = num(0.01, 0.0, 100.0, "loss = MSE(t, m) + weight * MSE(rotation)")
+    augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
+    augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
+    augment_shift_px: int = num(0, 0, 16, "random image shift up to this many input pixels, 0 = off")
+    seed: int = num(0, 0, 2**31 - 1)
+    val_fraction: float = num(0.2, 0.05, 0.5, "share of trajectory segments held out for validation")
+    device: str = choice("auto", ("auto", "cpu", "cuda"), "auto: CUDA when available")
+    cpu_threads: int = num(0, 0, 256, "torch CPU threads; 0 = all cores up to 8 (fix it to reproduce)")
+
+
+@dataclass(frozen=True)
+class TeachConfig:
+    """[teach]: P0, the pre-grasp pose (app/control/p0_store.py)."""
+
+    pregrasp_height_m: float = num(0.12, 0.01, 0.5, "--from-object: TCP this far above the object origin")
+    grasp_depth_m: float = num(0.12, 0.0, 0.5, "descend this far below P0 before closing")
+    yaw_offset_deg: float = num(0.0, -180.0, 180.0, "--from-object: tool yaw relative to the object's")
+
+
+@dataclass(frozen=True)
+class PlanarFamilyConfig:
+    """[collect.planar]: zig-zag over a square centred on P0, height and orientation fixed."""
+
+    side_m: float = num(0.10, 0.002, 0.5, "side of the square centred on P0")
+    rows: int = num(6, 2, 200, "zig-zag rows across the square")
+    speed_mps: float = num(0.0165, 0.001, 0.25, "TCP speed while capturing")
+    samples: int = num(1300, 1, 10_000_000, "default dataset size (--samples overrides)")
+
+
+@dataclass(frozen=True)
+class PlanarRotFamilyConfig:
+    """[collect.planar_rot]: the zig-zag plus a yaw wave about the tool z axis."""
+
+    side_m: float = num(0.10, 0.002, 0.5)
+    rows: int = num(6, 2, 200)
+    speed_mps: float = num(0.0105, 0.001, 0.25)
+    rot_speed_radps: float = num(0.2, 0.01, 3.0, "rotation speed cap while capturing")
+    yaw_range_deg: float = num(30.0, 0.0, 90.0, "yaw spans +- this about P0's")
+    yaw_sweep_m: float = num(0.07, 0.001, 10.0, "path length of one -range -> +range sweep")
+    samples: int = num(2000, 1, 10_000_000)
+
+
+@dataclass(frozen=True)
+class ConeFamilyConfig:
+    """[collect.cone]: straight approaches to P0 from a grid of start poses at several heights."""
+
+    side_m: float = num(0.10, 0.002, 0.5, "side of the start-pose grid, centred above P0")
+    grid: int = num(4, 1, 50, "start poses per side of the grid")
+    height_min_m: float = num(0.03, 0.0, 0.5, "lowest start height above P0")
+    height_max_m: float = num(0.09, 0.0, 0.5, "highest start height above P0")
+    heights: int = num(3, 1, 50, "start heights, evenly spaced from min to max")
+    speed_mps: float = num(0.045, 0.001, 0.25)
+    samples: int = num(2750, 1, 10_000_000)
+
+
+@dataclass(frozen=True)
+class ConeRotFamilyConfig:
+    """[collect.cone_rot]: the cone with a yaw at each start pose."""
+
+    side_m: float = num(0.10, 0.002, 0.5)
+    grid: int = num(4, 1, 50)
+    height_min_m: float = num(0.03, 0.0, 0.5)
+    height_max_m: float = num(0.09, 0.0, 0.5)
+    heights: int = num(3, 1, 50)
+    speed_mps: float = num(0.046, 0.001, 0.25)
+    rot_speed_radps: float = num(0.3, 0.01, 3.0)
+    yaw_range_deg: float = num(30.0, 0.0, 90.0)
+    yaw_steps: int = num(5, 1, 100, "distinct start yaws, evenly spaced over +- range")
+    samples: int = num(2850, 1, 10_000_000)
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """[collect]: self-supervised data collection around P0 (app/control/collect.py)."""
+
+    transit_speed_mps: float = num(0.2, 0.001, 0.5, "moves between capture segments (no frames)")
+    transit_rot_speed_radps: float = num(0.8, 0.01, 3.0)
+    state_buffer_cycles: int = num(200, 8, 100_000, "ring buffer of arm states for frame interpolation")
+    frame_timeout_s: float = num(1.0, 0.05, 30.0, "longest wait for a camera frame while moving")
+    max_state_gap_s: float = num(
+        0.01, 0.001, 0.1, "arm states further apart around a frame: the frame is skipped, not guessed"
+    )
+    twin_render: str = choice(
+        "storage", ("storage", "camera"), "twin: render at the dataset's storage size (fast) or the camera's"
+    )
+    twin_control_period_s: float = num(
+        0.0, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s)"
+    )
+    planar: PlanarFamilyConfig = section(PlanarFamilyConfig)
+    planar_rot: PlanarRotFamilyConfig = section(PlanarRotFamilyConfig)
+    cone: ConeFamilyConfig = section(ConeFamilyConfig)
+    cone_rot: ConeRotFamilyConfig = section(ConeRotFamilyConfig)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """[controller]: coarse-to-fine grasping (app/control/coarse_to_fine.py)."""
+
+    coarse_family: str = choice("cone", ("cone", "cone-rot"), "model family of the coarse approach")
+    refine_family: str = choice("planar", ("planar", "planar-rot"), "model family of the refinement")
+    safety_height_m: float = num(
+        0.12, 0.0, 2.0, "visual servoing keeps the TCP above this base height (paper: 0.16 m); below P0"
+    )
+    coarse_dz_tolerance_m: float = num(0.008, 0.0005, 0.1, "coarse ends when the predicted |dz| is below")
+    coarse_timeout_s: float = num(15.0, 0.1, 600.0, "coarse approach time limit (cell clock)")
+    coarse_speed_mps: float = num(0.06, 0.001, 1.0, "TCP speed cap of the coarse servo")
+    refine_tolerance_m: float = num(0.002, 1e-4, 0.05, "refinement ends when |dx, dy| stays below")
+    refine_tolerance_deg: float = num(2.0, 0.01, 45.0, "... and |dyaw| (planar-rot) stays below")
+    refine_consecutive: int = num(3, 1, 1000, "for this many consecutive frames")
+    refine_timeout_s: float = num(8.0, 0.1, 600.0, "refinement time limit (cell clock)")
+    refine_speed_mps: float = num(0.03, 0.001, 1.0, "TCP speed cap of the refinement servo")
+    refine_on_limit: str = choice("fail", ("fail", "grasp"), "at the refinement limit: fail or grasp")
+    rot_speed_radps: float = num(0.5, 0.01, 3.14, "tool rotation speed cap while servoing")
+    fusion: bool = field(default=False, metadata={"doc": "Kalman-fuse predictions (constant target)"})
+    stale_timeout_s: float = num(1.0, 0.01, 60.0, "stale camera frames pause the servo this long, then stop")
+    label_margin_fraction: float = num(0.25, 0.0, 10.0, "sanity check: label range widened by this share")
+    label_margin_m: float = num(0.005, 0.0, 1.0, "... and by at least this per axis")
+    label_margin_deg: float = num(5.0, 0.0, 180.0, "... and the rotation range by this")
+    box_half_side_m: float = num(0.08, 0.005, 1.0, "servo targets stay within this of P0 in x and y")
+    box_above_p0_m: float = num(0.2, 0.01, 2.0, "... and at most this far above P0")
+    descend_speed_mps: float = num(0.05, 0.001, 0.5, "grasp descent, lift and release speed cap")
+    lift_m: float = num(0.08, 0.0, 0.5, "lift after closing, before verifying")
+    close_width_mm: float = num(0.0, 0.0, 160.0, "close toward this width; the grip stops on the object")
+    hold_s: float = num(0.5, 0.0, 30.0, "success: the object stays held this long after the lift")
+    success_lift_m: float = num(0.05, 0.0, 0.5, "twin success: object raised at least this")
+    finger_tolerance_m: float = num(0.02, 0.001, 0.2, "twin success: object centre near the TCP axis")
+    grip_width_tolerance_mm: float = num(10.0, 0.1, 160.0, "gripper success: width near the object's")
+    verifier: str = choice("auto", ("auto", "twin", "gripper"), "auto: twin ground truth on the twin")
+
+
+@dataclass(frozen=True)
+class TrialsConfig:
+    """[trials]: grasp trials (app/control/trials.py); the paper's protocol."""
+
+    start_height_m: float = num(0.12, 0.0, 0.5, "each trial starts this far above P0")
+    start_offset_m: float = num(0.02, 0.0, 0.3, "random start offset up to +- this in x and y")
+    object_offset_m: float = num(0.02, 0.0, 0.3, "twin: random object offset from its taught place, +- x, y")
+    yaw_range_deg: float = num(0.0, 0.0, 180.0, "twin: random object yaw within +- this (--yaw-range)")
+    object_width_mm: float = num(0.0, 0.0, 160.0, "gripper verifier: expected grip width (0 = any grip)")
+    transit_speed_mps: float = num(0.15, 0.001, 1.0, "moves between trials (start, return)")
+    seed: int = num(0, 0, 2**31 - 1)
+    log_dir: str = text("trials", "default folder of trial logs and batch summaries")
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str = text("sim")
     kind: str = choice("sim", ("sim", "real"))
@@ -104,5 +264,10 @@ class Profile:
     safety: SafetyConfig = section(SafetyConfig)
     scene: SceneConfig = section(SceneConfig)
     sim: SimConfig = section(SimConfig)
+    train: TrainConfig = section(TrainConfig)
+    teach: TeachConfig = section(TeachConfig)
+    collect: CollectConfig = section(CollectConfig)
+    controller: ControllerConfig = section(ControllerConfig)
+    trials: TrialsConfig = section(TrialsConfig)
     source_path: str = ""
     source_hash: str = ""

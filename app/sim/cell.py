@@ -1,0 +1,124 @@
+"""Build the twin cell from a profile: ``build_twin_cell(profile) -> TwinCell``.
+
+A ``TwinCell`` holds the devices of the contract (``.arm .gripper .camera .clock``; ``.as_cell()``
+gives the plain ``Cell``) and the twin-only helpers that resets and scene randomisation need.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.config.schema import Profile
+from app.errors import SafetyError
+from app.geometry import matrix_to_pose, quat_to_matrix
+from app.hw.contracts import Cell
+from app.kinematics import JOINT_LIMITS_RAD
+from app.sim.clock import FastClock, RealtimeClock
+from app.sim.mjcf import object_quat_wxyz
+from app.sim.twin import TwinPhysics
+from app.sim.twin_arm import TwinArm
+from app.sim.twin_camera import TwinCamera
+from app.sim.twin_gripper import TwinGripper
+
+log = logging.getLogger(__name__)
+
+SETTLE_S = 0.05  # after a teleport, let contacts and servos settle this long
+
+
+@dataclass
+class TwinCell:
+    physics: TwinPhysics
+    arm: TwinArm
+    gripper: TwinGripper
+    camera: TwinCamera
+    clock: FastClock | RealtimeClock
+    profile: Profile
+    seed: int
+
+    def as_cell(self) -> Cell:
+        """The contract view; its ``close()`` closes camera, gripper, then the arm (and the clock)."""
+        return Cell(arm=self.arm, gripper=self.gripper, camera=self.camera, clock=self.clock, kind="sim")
+
+    @property
+    def object_name(self) -> str:
+        return self.physics.object.name
+
+    @property
+    def object_size_m(self) -> np.ndarray:
+        """Full extents (x, y, z) of the object in its own frame, metres."""
+        return np.array(self.physics.object.size_m)
+
+    def object_pose_in_base(self) -> np.ndarray:
+        """UR-convention pose [x, y, z, rx, ry, rz] of the object centre in the base frame."""
+        with self.physics.lock:
+            pos, quat = self.physics.object_pos_quat()
+        t = np.eye(4)
+        t[:3, :3] = quat_to_matrix(quat)
+        t[:3, 3] = pos
+        return matrix_to_pose(t)
+
+    def place_object(self, xy_m, yaw_rad: float) -> None:
+        """Stand the object upright on the table at ``xy_m`` (base frame) turned by ``yaw_rad``."""
+        x, y = (float(v) for v in xy_m)
+        pos = np.array([x, y, self.physics.object.rest_height_m + 1e-4])
+        self.physics.set_object_pose(pos, object_quat_wxyz(float(yaw_rad)))
+
+    def set_joints(self, joints_rad, settle_s: float = SETTLE_S) -> None:
+        """Teleport the arm to ``joints_rad`` and hold it there, then let the scene settle."""
+        q = np.asarray(joints_rad, dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise SafetyError(f"set_joints got {q.tolist()}: give 6 finite joint angles in rad")
+        outside = (q < JOINT_LIMITS_RAD[:, 0]) | (q > JOINT_LIMITS_RAD[:, 1])
+        if np.any(outside):
+            raise SafetyError(
+                f"set_joints {np.round(q, 4).tolist()} rad is outside the UR5e joint limits at joint(s) "
+                f"{(np.flatnonzero(outside) + 1).tolist()}: wrap the angles into the limits"
+            )
+        self.arm.place_joints(q)
+        self.clock.sleep(settle_s)
+
+    def reset(self) -> None:
+        """Arm at home, gripper open, object at the profile's place; the cell clock keeps running."""
+        with self.physics.lock:
+            self.physics.reset_keep_time()
+            self.arm.hold_joints(self.physics.arm_joints())
+            self.gripper.teleport(self.profile.gripper.open_width_mm)
+        self.clock.sleep(SETTLE_S)
+
+    def close(self) -> None:
+        self.as_cell().close()
+
+
+def build_twin_cell(
+    profile: Profile, seed: int | None = None, image_size_px: tuple[int, int] | None = None
+) -> TwinCell:
+    """The twin cell of ``profile`` (its [sim] clock decides fast or real-time).
+
+    ``seed`` (default ``scene.seed``) fixes textures and camera noise; with the fast clock a run
+    repeats exactly. ``image_size_px`` (width, height) renders smaller images than the profile's
+    camera for fast collection: the vertical field of view stays the profile's.
+    """
+    seed = int(profile.scene.seed if seed is None else seed)
+    size = image_size_px or (profile.camera.width_px, profile.camera.height_px)
+    size = (int(size[0]), int(size[1]))
+    physics = TwinPhysics(profile, size, seed)
+    clock = RealtimeClock(physics) if profile.sim.clock == "realtime" else FastClock(physics)
+    arm = TwinArm(physics, clock, profile, on_close=clock.close)
+    gripper = TwinGripper(physics, clock, profile)
+    camera = TwinCamera(physics, clock, profile, size, seed)
+    cell = TwinCell(physics, arm, gripper, camera, clock, profile, seed)
+    with physics.lock:
+        gripper.teleport(profile.gripper.open_width_mm)
+    clock.start()
+    log.info(
+        "twin cell: %s clock, object %s, camera %dx%d at %.0f fps",
+        profile.sim.clock,
+        physics.object.name,
+        size[0],
+        size[1],
+        profile.camera.fps,
+    )
+    return cell

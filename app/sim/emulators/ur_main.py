@@ -1,0 +1,259 @@
+"""Run the UR controller emulator as its own process: ``python -m app.sim.emulators.ur_main --host 127.0.0.2``
+(or ``python -m app emulate ur``). It serves RTDE on 30004, the dashboard on 29999 and the script port
+on 30003, bound to one loopback address only, so several emulators run side by side on 127.0.0.2, .3, ...
+
+Once listening it writes one JSON line to stdout: ``{"event": "listening", "host": ..., "ports": ...}``.
+It exits when stdin closes or its parent process dies, so a test run never leaves one behind.
+Fault switches are lines on stdin, each answered by one JSON line on stdout:
+``protective_stop``, ``emergency_stop on|off``, ``stop_program``, ``freeze <ms>`` (no data packages for that
+long), ``remote_control on|off``, ``place <6 joints, rad>``, ``state``, ``quit``.
+A dropped connection is emulated by killing the process: dropping the sockets of a live controller makes
+ur_rtde's automatic reconnect loop and deadlock its caller, which a real controller never provokes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import logging
+import os
+import socket
+import sys
+import threading
+import time
+
+import numpy as np
+
+from app.config.loader import load_profile
+from app.errors import AppError, ConfigError
+from app.sim.emulators.ur_backend import build_backend
+from app.sim.emulators.ur_controller import URController
+from app.sim.emulators.ur_dashboard import serve_dashboard
+from app.sim.emulators.ur_rtde_server import RTDEHub
+from app.sim.emulators.ur_script_port import serve_script_port
+
+log = logging.getLogger(__name__)
+
+PORTS = {"rtde": 30004, "dashboard": 29999, "script": 30003}
+PARENT_POLL_S = 0.2
+RESYNC_AFTER_S = 0.05  # a cycle this late (a stall) restarts the schedule instead of bursting to catch up
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.2", help="loopback address to bind (127.0.0.x)")
+    parser.add_argument("--profile", default="sim", help="profile for the home joints and TCP offset")
+    parser.add_argument(
+        "--backend",
+        choices=("twin", "kinematic"),
+        default="twin",
+        help="twin: the MuJoCo twin arm follows the controller (default); kinematic: joint "
+        "targets tracked exactly, cheaper and deterministic (tests use it)",
+    )
+    parser.add_argument(
+        "--unlock-delay-s",
+        type=float,
+        default=5.0,
+        help="how long after a protective stop 'unlock protective stop' is refused (UR: 5 s)",
+    )
+    parser.add_argument(
+        "--ignore-stdin", action="store_true", help="do not exit when stdin closes (the parent watch stays)"
+    )
+    parser.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="keep normal scheduling (by default the emulator asks for SCHED_FIFO, as the "
+        "real controller is a real-time system; without permission it keeps normal priority)",
+    )
+
+
+def loopback_address(host: str) -> str:
+    """The IPv4 address for ``host``; ConfigError unless it is a loopback address."""
+    try:
+        address = socket.gethostbyname(host)
+    except OSError as exc:
+        raise ConfigError(f"emulator host {host!r} does not resolve ({exc}): use 127.0.0.x") from exc
+    if not ipaddress.ip_address(address).is_loopback:
+        raise ConfigError(
+            f"refusing to serve the UR emulator on {host} ({address}): it is not a loopback address, and a "
+            f"fake controller must never answer on a network where a client could take it for a robot; "
+            f"use 127.0.0.x (for example --host 127.0.0.2)"
+        )
+    return address
+
+
+def _listen(address: str, port: int) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((address, port))
+    except OSError as exc:
+        sock.close()
+        raise ConfigError(
+            f"cannot listen on {address}:{port} ({exc.strerror}): another emulator or program holds it; "
+            f"choose another loopback address with --host"
+        ) from exc
+    sock.listen(8)
+    return sock
+
+
+def request_realtime() -> str:
+    """Real-time scheduling for this process (inherited by the threads started later), if allowed.
+
+    A loaded test machine otherwise stalls the 500 Hz cycle for tens of milliseconds, which a client
+    rightly reads as a dead controller.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return "SCHED_FIFO"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.nice(-10)
+        return "nice -10"
+    except OSError:
+        return "normal"
+
+
+def _emit(event: dict) -> None:
+    sys.stdout.write(json.dumps(event) + "\n")
+    sys.stdout.flush()
+
+
+def run_cycle(ctrl: URController, hub: RTDEHub, stop: threading.Event) -> None:
+    """The controller's fixed-rate loop: tick, stream, sleep to the next period boundary."""
+    period = ctrl.period_s
+    next_t = time.perf_counter()
+    try:
+        while not stop.is_set():
+            ctrl.tick()
+            hub.stream(ctrl.tick_count)
+            next_t += period
+            delay = next_t - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+                continue
+            ctrl.cycle_stats["late_cycles"] += 1
+            ctrl.cycle_stats["max_late_ms"] = max(ctrl.cycle_stats["max_late_ms"], -delay * 1000)
+            if delay < -RESYNC_AFTER_S:
+                log.debug("controller cycle %.1f ms late: restarting the schedule", -delay * 1000)
+                next_t = time.perf_counter()
+    except Exception:
+        log.exception("the controller cycle failed: stopping the emulator")
+        stop.set()
+
+
+def apply_command(ctrl: URController, line: str) -> dict:
+    """One fault-switch line from stdin -> the JSON answer."""
+    words = line.split()
+    try:
+        name, rest = words[0], words[1:]
+        if name == "protective_stop":
+            ctrl.protective_stop("requested on the emulator's control channel")
+        elif name == "emergency_stop" and rest in (["on"], ["off"]):
+            ctrl.emergency_stop(rest == ["on"])
+        elif name == "stop_program":
+            ctrl.stop_program("requested on the emulator's control channel")
+        elif name == "freeze" and len(rest) == 1:
+            ctrl.stream_frozen_until = time.monotonic() + float(rest[0]) / 1000.0
+        elif name == "remote_control" and rest in (["on"], ["off"]):
+            ctrl.remote_control = rest == ["on"]
+        elif name == "place" and len(rest) == 6:
+            ctrl.place(np.array([float(v) for v in rest]))
+        elif name == "state":
+            return {"event": "state", "command": line, **ctrl.state_report()}
+        else:
+            raise ConfigError(
+                f"unknown emulator command {line!r}: see python -m app.sim.emulators.ur_main -h"
+            )
+    except (AppError, ValueError, IndexError) as exc:
+        return {"event": "error", "command": line, "error": str(exc)}
+    return {"event": "ack", "command": line}
+
+
+def _watch_stdin(ctrl: URController, stop: threading.Event) -> None:
+    for raw in sys.stdin:
+        line = raw.strip()
+        if line == "quit":
+            break
+        if line:
+            _emit(apply_command(ctrl, line))
+    stop.set()
+
+
+def _watch_parent(stop: threading.Event) -> None:
+    parent = os.getppid()
+    while not stop.wait(PARENT_POLL_S):
+        if os.getppid() != parent:
+            log.info("parent process %d is gone: exiting", parent)
+            stop.set()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point for ``python -m app emulate ur`` (argparse namespace from ``add_arguments``)."""
+    address = loopback_address(args.host)
+    scheduling = "normal" if args.no_realtime else request_realtime()
+    profile = load_profile(args.profile)
+    listeners = {name: _listen(address, port) for name, port in PORTS.items()}
+    backend = build_backend(args.backend, profile)
+    ctrl = URController(
+        backend,
+        np.concatenate([profile.arm.tcp_offset_m, [0.0, 0.0, 0.0]]),
+        period_s=0.002,
+        unlock_delay_s=args.unlock_delay_s,
+    )
+    hub = RTDEHub(ctrl)
+    stop = threading.Event()
+    threads = [
+        threading.Thread(target=hub.serve, args=(listeners["rtde"], stop), name="ur-rtde-accept"),
+        threading.Thread(target=serve_dashboard, args=(listeners["dashboard"], ctrl, stop), name="ur-dash"),
+        threading.Thread(target=serve_script_port, args=(listeners["script"], ctrl, stop), name="ur-script"),
+        threading.Thread(target=run_cycle, args=(ctrl, hub, stop), name="ur-cycle"),
+        threading.Thread(target=_watch_parent, args=(stop,), name="ur-parent"),
+    ]
+    if not args.ignore_stdin:
+        threads.append(threading.Thread(target=_watch_stdin, args=(ctrl, stop), name="ur-stdin"))
+    for thread in threads:
+        thread.daemon = True
+        thread.start()
+    _emit(
+        {
+            "event": "listening",
+            "host": address,
+            "ports": PORTS,
+            "backend": backend.name,
+            "pid": os.getpid(),
+            "scheduling": scheduling,
+        }
+    )
+    log.info("UR emulator on %s (backend %s, %s scheduling)", address, backend.name, scheduling)
+    try:
+        stop.wait()
+    finally:
+        for sock in listeners.values():
+            sock.close()
+        backend.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="ur-emulator", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    parser.add_argument("-v", "--verbose", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return run(args)
+    except AppError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

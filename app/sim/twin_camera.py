@@ -1,0 +1,259 @@
+"""The twin wrist camera behind the ``Camera`` contract, rendered offscreen with MuJoCo.
+
+Frames come at ``camera.fps`` on the cell clock while the camera streams (it starts streaming when
+read and stops after ``IDLE_AFTER_S`` of cell time without a read, unless pinned on with
+``set_streaming``). The frame of a tick is rendered from the state at that tick:
+- fast clock: inside the physics step that crosses the tick, in the stepping thread;
+- real-time clock: the physics thread copies the joints at the tick and a camera thread renders
+  them, so rendering never stalls the 500 Hz physics.
+EGL contexts belong to one thread, so each rendering thread gets its own renderer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+
+import mujoco
+import numpy as np
+
+from app.errors import HardwareError
+from app.hw.contracts import Frame
+
+log = logging.getLogger(__name__)
+
+IDLE_AFTER_S = 1.0
+NOISE_MARGIN_PX = 32  # the noise bank is this much larger than a frame: a random window per frame
+
+
+class _Offscreen:
+    """One EGL/OSMesa context, scene and offscreen buffer: the public-API core of mujoco.Renderer
+    without its two extra full-frame copies per render."""
+
+    def __init__(self, model, width: int, height: int) -> None:
+        self._gl = mujoco.GLContext(width, height)
+        self._gl.make_current()
+        self._scene = mujoco.MjvScene(model, maxgeom=500)
+        for flag in (mujoco.mjtRndFlag.mjRND_SKYBOX, mujoco.mjtRndFlag.mjRND_REFLECTION):
+            self._scene.flags[flag] = 0  # neither is in the scene; each costs a pass on a CPU renderer
+        self._option = mujoco.MjvOption()
+        self._perturb = mujoco.MjvPerturb()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._shape = (height, width, 3)
+
+    def render(self, model, data, camera) -> np.ndarray:
+        self._gl.make_current()  # several cells may render in one thread
+        mujoco.mjv_updateScene(
+            model, data, self._option, self._perturb, camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        image = np.empty(self._shape, dtype=np.uint8)
+        mujoco.mjr_readPixels(image, None, self._rect, self._context)
+        return np.ascontiguousarray(image[::-1])  # OpenGL rows run bottom-up
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._gl.make_current()
+            self._context.free()
+            self._gl.free()
+            self._gl = None
+
+
+class FrameRenderer:
+    """Renders the wrist camera for joints ``qpos``: one renderer and scratch MjData per thread."""
+
+    def __init__(self, model, camera_id: int, size_px: tuple[int, int], noise_std: float, seed: int):
+        self._model = model
+        self._camera_id = camera_id
+        self._width, self._height = size_px
+        self._noise_std = float(noise_std)
+        self._rng = np.random.default_rng(seed)
+        self._rng_lock = threading.Lock()
+        self._noise_bank: np.ndarray | None = None
+        self._local = threading.local()
+        self._owned: list[tuple[int, _Offscreen]] = []
+
+    def render(self, qpos: np.ndarray) -> np.ndarray:
+        offscreen, data, camera = self._thread_state()
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(self._model, data)
+        mujoco.mj_comPos(self._model, data)
+        mujoco.mj_camlight(self._model, data)
+        image = offscreen.render(self._model, data, camera)
+        if self._noise_std > 0:
+            image = self._add_noise(image)
+        image.setflags(write=False)
+        return image
+
+    def release_thread(self) -> None:
+        """Free the calling thread's renderer (EGL contexts must be freed where they are current)."""
+        state = getattr(self._local, "state", None)
+        if state is not None:
+            state[0].close()
+            self._local.state = None
+            self._owned = [(t, r) for t, r in self._owned if r is not state[0]]
+
+    def close(self) -> None:
+        self.release_thread()
+        for _, renderer in self._owned:
+            try:
+                renderer.close()
+            except Exception as exc:  # a context made current in another thread may refuse
+                log.debug("camera renderer of another thread not freed: %s", exc)
+        self._owned = []
+
+    def _thread_state(self):
+        state = getattr(self._local, "state", None)
+        if state is None:
+            renderer = _Offscreen(self._model, self._width, self._height)
+            camera = mujoco.MjvCamera()
+            camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            camera.fixedcamid = self._camera_id
+            state = (renderer, mujoco.MjData(self._model), camera)
+            self._local.state = state
+            self._owned.append((threading.get_ident(), renderer))
+        return state
+
+    def _add_noise(self, image: np.ndarray) -> np.ndarray:
+        h, w = image.shape[:2]
+        with self._rng_lock:
+            if self._noise_bank is None:
+                shape = (h + NOISE_MARGIN_PX, w + NOISE_MARGIN_PX, 3)
+                self._noise_bank = self._rng.normal(0.5, self._noise_std, shape).astype(np.float32)
+            dy, dx = self._rng.integers(0, NOISE_MARGIN_PX, size=2)
+        noisy = image.astype(np.float32)
+        noisy += self._noise_bank[dy : dy + h, dx : dx + w]  # the 0.5 mean rounds on truncation
+        np.clip(noisy, 0.0, 255.0, out=noisy)
+        return noisy.astype(np.uint8)
+
+
+class TwinCamera:
+    """Implements ``app.hw.contracts.Camera`` on the twin."""
+
+    def __init__(self, physics, clock, profile, size_px: tuple[int, int], seed: int) -> None:
+        self.width_px, self.height_px = int(size_px[0]), int(size_px[1])
+        self._physics = physics
+        self._clock = clock
+        self._interval_s = 1.0 / float(profile.camera.fps)
+        # Older than this, the latest frame is from before an idle stretch: render a fresh one. The
+        # real-time camera thread publishes a frame a render time after its tick, hence more slack.
+        slack_s = self._interval_s if clock.realtime else physics.period_s
+        self._stale_after_s = self._interval_s + slack_s
+        self._renderer = FrameRenderer(
+            physics.model, physics.idx.camera, size_px, profile.camera.noise_std, seed
+        )
+        self._cond = threading.Condition()
+        self._latest: Frame | None = None
+        self._seq = 0
+        self._next_tick_s = self._tick_after(physics.time_s)
+        self._active_until_s = -math.inf
+        self._pinned = False
+        self._closed = False
+        self._pending: tuple[np.ndarray, float] | None = None  # real-time: joints to render next
+        self._thread: threading.Thread | None = None
+        if clock.realtime:
+            self._thread = threading.Thread(target=self._render_loop, name="twin-camera", daemon=True)
+            self._thread.start()
+        physics.add_hooks(after=self._after_period)
+
+    # --- contract -------------------------------------------------------------------------------
+
+    def latest(self) -> Frame | None:
+        """The newest frame; after an idle stretch one is rendered now so it is never stale."""
+        self._check_open()
+        now = self._clock.now()
+        self._mark_read(now)
+        frame = self._latest
+        if frame is None or now - frame.timestamp_s > self._stale_after_s:
+            with self._physics.lock:
+                qpos, stamp = self._physics.data.qpos.copy(), self._physics.time_s
+            self._publish(self._renderer.render(qpos), stamp)
+        return self._latest
+
+    def wait_newer(self, seq: int, timeout_s: float) -> Frame:
+        self._check_open()
+        self._mark_read(self._clock.now())
+        newer = lambda: self._seq > seq  # noqa: E731
+        if self._clock.realtime:
+            with self._cond:
+                ok = self._cond.wait_for(lambda: newer() or self._closed, timeout_s) and not self._closed
+        else:
+            ok = self._clock.wait_until(newer, timeout_s)
+        if not ok:
+            raise HardwareError(
+                f"no camera frame newer than #{seq} within {timeout_s:.2f} s: the twin camera is "
+                "closed or the CPU cannot keep up; check camera.fps and the machine load"
+            )
+        return self._latest
+
+    def close(self) -> None:
+        self._closed = True
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        self._renderer.close()
+
+    # --- twin helpers ---------------------------------------------------------------------------
+
+    def set_streaming(self, enabled: bool) -> None:
+        """Pin streaming on (frames at every tick even without reads) or back to read-driven."""
+        self._pinned = bool(enabled)
+
+    @property
+    def streaming(self) -> bool:
+        return self._pinned or self._physics.time_s < self._active_until_s
+
+    def render_now(self) -> np.ndarray:
+        """An image of the current state, outside the frame sequence (for previews and tests)."""
+        with self._physics.lock:
+            qpos = self._physics.data.qpos.copy()
+        return self._renderer.render(qpos)
+
+    # --- internals ------------------------------------------------------------------------------
+
+    def _tick_after(self, t: float) -> float:
+        return (math.floor(t / self._interval_s + 1e-9) + 1) * self._interval_s
+
+    def _mark_read(self, now: float) -> None:
+        self._active_until_s = max(self._active_until_s, now + IDLE_AFTER_S)
+
+    def _after_period(self) -> None:
+        """Physics hook (lock held): at a crossed frame tick, render or hand the state over."""
+        now = self._physics.time_s
+        if now < self._next_tick_s - 1e-9:
+            return
+        self._next_tick_s = self._tick_after(now)
+        if self._closed or not self.streaming:
+            return
+        qpos = self._physics.data.qpos.copy()
+        if self._thread is None:
+            self._publish(self._renderer.render(qpos), now)
+        else:
+            with self._cond:
+                self._pending = (qpos, now)
+                self._cond.notify_all()
+
+    def _render_loop(self) -> None:
+        while not self._closed:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._closed, 0.5)
+                job, self._pending = self._pending, None
+            if job is not None and not self._closed:
+                self._publish(self._renderer.render(job[0]), job[1])
+        self._renderer.release_thread()
+
+    def _publish(self, image: np.ndarray, stamp_s: float) -> None:
+        with self._cond:
+            if self._latest is not None and stamp_s < self._latest.timestamp_s:
+                return  # a render that lost the race to a newer frame: keep time order
+            self._seq += 1
+            self._latest = Frame(image=image, timestamp_s=stamp_s, seq=self._seq)
+            self._cond.notify_all()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise HardwareError("the twin camera is closed: build the cell again to read it")
