@@ -194,7 +194,7 @@ class CollectConfig:
         "storage", ("storage", "camera"), "twin: render at the dataset's storage size (fast) or the camera's"
     )
     twin_control_period_s: float = num(
-        0.0, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s)"
+        0.02, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s, 500 Hz)"
     )
     planar: PlanarFamilyConfig = section(PlanarFamilyConfig)
     planar_rot: PlanarRotFamilyConfig = section(PlanarRotFamilyConfig)
@@ -225,7 +225,7 @@ class ControllerConfig:
     stale_timeout_s: float = num(1.0, 0.01, 60.0, "stale camera frames pause the servo this long, then stop")
     label_margin_fraction: float = num(0.25, 0.0, 10.0, "sanity check: label range widened by this share")
     label_margin_m: float = num(0.005, 0.0, 1.0, "... and by at least this per axis")
-    label_margin_deg: float = num(5.0, 0.0, 180.0, "... and the rotation range by this")
+    label_margin_deg: float = num(15.0, 0.0, 180.0, "... and the rotation range by this")
     box_half_side_m: float = num(0.08, 0.005, 1.0, "servo targets stay within this of P0 in x and y")
     box_above_p0_m: float = num(0.2, 0.01, 2.0, "... and at most this far above P0")
     descend_speed_mps: float = num(0.05, 0.001, 0.5, "grasp descent, lift and release speed cap")

@@ -1,0 +1,297 @@
+"""Self-supervised data collection around P0: run a trajectory family, label every frame, store it.
+
+``collect(cell, profile, p0, family, n, writer, progress_cb, stop_event)`` drives the arm through the
+motion core (jerk-limited ``CartesianMotion`` behind the safety-filtered gate), captures frames
+continuously while it moves along each capture segment, labels each with the pose at the frame's own
+timestamp (:mod:`app.control.labels`) and appends it to a :class:`~app.dataset.DatasetWriter` until the
+dataset holds ``n`` samples. No printing: progress goes to ``progress_cb``, a set ``stop_event`` brakes
+the arm to rest and returns (the dataset stays valid and resumable). Called by the CLI and the TUI.
+
+Resuming: the writer's last complete sample names its segment and pose; the run replans the same
+family (same seed), moves back to that pose and continues that segment to its end, then goes on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.config.schema import MotionConfig
+from app.control.collect_capture import CapturingSafeArm, FrameCapture, RateMeter, SampleSink
+from app.control.motion import CartesianMotion
+from app.control.p0_store import P0
+from app.control.safety import SafetyFilter
+from app.control.trajectories import (
+    Segment,
+    check_region_in_workspace,
+    family_config,
+    iter_segments,
+    offset_to_pose,
+    pose_to_offset,
+    region_of,
+)
+from app.dataset.reader import open_dataset
+from app.geometry import pose_to_matrix, rotation_angle_between
+
+log = logging.getLogger(__name__)
+
+AT_START_M = 2e-4  # closer than this to a segment's start: no transit move needed
+AT_START_RAD = 2e-3
+RESUME_MIN_REMAINING_M = 1e-3  # a resumed segment with less left than this is skipped
+RESUME_MIN_REMAINING_RAD = 0.01
+PROGRESS_INTERVAL_S = 0.1
+STEP_MARGIN = 0.9  # speeds stay this far under the safety filter's per-cycle step limits
+
+ProgressCallback = Callable[["CollectProgress"], None]
+
+
+@dataclass(frozen=True)
+class CollectProgress:
+    samples: int  # in the dataset, earlier runs included
+    target: int
+    added: int  # by this call
+    segment_id: int
+    elapsed_s: float  # wall clock, this call
+    rate_sps: float  # labelled samples per wall second, this call
+    eta_s: float | None
+
+
+@dataclass(frozen=True)
+class CollectResult:
+    samples: int
+    target: int
+    added: int
+    complete: bool  # the dataset holds the requested number of samples
+    stopped: bool  # the stop event ended the run early
+    seconds: float
+    rate_sps: float
+    segments_run: int
+    last_segment: int | None
+    skipped_frames: int
+    clamps: int  # setpoints the safety filter clamped
+    cell_seconds: float  # cell-clock time the run took
+
+    def summary(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def capture_motion_cfg(
+    motion: MotionConfig, safety: Any, period_s: float, speed_mps: float, rot_speed_radps: float
+) -> MotionConfig:
+    """The profile's motion limits with the speed capped for one kind of move, and below the safety
+    filter's per-cycle step limits at the arm's period (a longer period allows less speed)."""
+    step_speed = STEP_MARGIN * safety.max_step_m / period_s
+    step_rot_speed = STEP_MARGIN * safety.max_step_rad / period_s
+    return dataclasses.replace(
+        motion,
+        max_speed_mps=min(motion.max_speed_mps, speed_mps, step_speed),
+        max_rot_speed_radps=min(motion.max_rot_speed_radps, rot_speed_radps, step_rot_speed),
+    )
+
+
+def resume_point(writer: Any) -> tuple[int, np.ndarray] | None:
+    """(segment id, TCP pose) of the writer's last complete sample, None for an empty dataset."""
+    if writer.count == 0:
+        return None
+    last = open_dataset(writer.dir).rows[-1]
+    return int(last["segment"]), np.array(last["tcp_pose_in_base"], dtype=float)
+
+
+def plan_run(
+    family: str, cfg: Any, p0_pose: np.ndarray, seed: int, resume: tuple[int, np.ndarray] | None
+) -> Iterator[Segment]:
+    """The run's segments; after a stop, the interrupted segment continues from the last sample."""
+    if resume is None:
+        yield from iter_segments(family, cfg, seed)
+        return
+    segment_id, pose = resume
+    segments = iter_segments(family, cfg, seed, from_id=segment_id)
+    first = next(segments)
+    rest = dataclasses.replace(first, start=pose_to_offset(p0_pose, pose))
+    remaining_m = rest.length_m()
+    remaining_rad = abs(float(rest.end[3] - rest.start[3]))
+    if remaining_m >= RESUME_MIN_REMAINING_M or remaining_rad >= RESUME_MIN_REMAINING_RAD:
+        yield rest
+    yield from segments
+
+
+def _near(pose_a: np.ndarray, pose_b: np.ndarray) -> bool:
+    ta, tb = pose_to_matrix(pose_a), pose_to_matrix(pose_b)
+    return (
+        float(np.linalg.norm(ta[:3, 3] - tb[:3, 3])) <= AT_START_M
+        and rotation_angle_between(ta[:3, :3], tb[:3, :3]) <= AT_START_RAD
+    )
+
+
+class _Run:
+    """One call of :func:`collect`: the gate, the capture, the motions and the bookkeeping."""
+
+    def __init__(self, cell, profile, p0: P0, family: str, n: int, writer, progress_cb, stop_event) -> None:
+        self.cell, self.profile, self.p0, self.family = cell, profile, p0, family
+        self.target, self.writer = int(n), writer
+        self.cfg = family_config(profile.collect, family)
+        self.progress_cb = progress_cb
+        self.stop_event = stop_event or threading.Event()
+        self.halt = threading.Event()  # set on stop or quota: the current move brakes to rest
+        self.meter = RateMeter()
+        self.start_count = writer.count
+        self.sink = SampleSink(writer)
+        c = profile.collect
+        self.capture = FrameCapture(
+            cell.camera, p0.pose, self.sink, c.state_buffer_cycles, c.frame_timeout_s,
+            c.max_state_gap_s, self.halt, self.stop_event, self._on_sample,
+        )  # fmt: skip
+        self.capture.quota = self.target - self.start_count
+        self.safe_arm = CapturingSafeArm(cell.arm, SafetyFilter(profile.safety), self.capture)
+        transit = self._limits(c.transit_speed_mps, c.transit_rot_speed_radps)
+        self.transit = CartesianMotion(self.safe_arm, transit, cancel_event=self.halt)
+        self._motions: dict[tuple[float, float], CartesianMotion] = {}
+        self._last_progress_s = -1.0
+        self.segment_id: int | None = None
+        self.segments_run = 0
+
+    def _limits(self, speed_mps: float, rot_speed_radps: float) -> MotionConfig:
+        p = self.profile
+        return capture_motion_cfg(p.motion, p.safety, self.cell.arm.period_s, speed_mps, rot_speed_radps)
+
+    def motion_for(self, seg: Segment) -> CartesianMotion:
+        key = (seg.speed_mps, seg.rot_speed_radps)
+        if key not in self._motions:
+            cfg = self._limits(*key)
+            self._motions[key] = CartesianMotion(self.safe_arm, cfg, cancel_event=self.halt)
+        return self._motions[key]
+
+    def run(self, resume: tuple[int, np.ndarray] | None, seed: int) -> None:
+        p0_pose = self.p0.pose
+        check_region_in_workspace(p0_pose, region_of(self.family, self.cfg), self.profile.safety)
+        if self.capture.quota <= 0:
+            return
+        self._open_gripper()
+        for seg in plan_run(self.family, self.cfg, p0_pose, seed, resume):
+            if self.halt.is_set() or self.stop_event.is_set():
+                break
+            start_pose = offset_to_pose(p0_pose, seg.start)
+            if not _near(self.safe_arm.stream_start_pose(), start_pose):
+                self.transit.move_to(start_pose)
+                if self.halt.is_set():
+                    break
+            self.segment_id = seg.segment_id
+            self.capture.start_segment(seg.segment_id)
+            try:
+                self.motion_for(seg).move_to(offset_to_pose(p0_pose, seg.end))
+            finally:
+                self.capture.stop_segment()
+            self.segments_run += 1
+            self.sink.raise_if_failed()
+            self.report(force=False)
+
+    def shutdown(self, quiet: bool) -> None:
+        """Leave the arm at rest and write every queued sample; ``quiet``: log errors, do not raise."""
+        errors = []
+        for step in (self._stop_arm, self.sink.close):  # both, whatever the first does
+            try:
+                step()
+            except Exception as exc:
+                errors.append(exc)
+                if quiet:
+                    log.exception("shutting the collection down after an error failed too")
+        if errors and not quiet:
+            raise errors[0]
+
+    def _stop_arm(self) -> None:
+        if self.safe_arm.streaming:
+            self.safe_arm.stop()
+
+    def _open_gripper(self) -> None:
+        gripper = self.cell.gripper
+        force = min(self.profile.gripper.grip_force_n, gripper.max_force_n)
+        gripper.move(min(self.p0.gripper_open_mm, gripper.max_width_mm), force, wait=True)
+
+    def _on_sample(self) -> None:
+        self.report(force=False)
+
+    def report(self, force: bool) -> None:
+        if self.progress_cb is None:
+            return
+        elapsed = self.meter.elapsed_s()
+        if not force and elapsed - self._last_progress_s < PROGRESS_INTERVAL_S:
+            return
+        self._last_progress_s = elapsed
+        self.progress_cb(self.progress())
+
+    def progress(self) -> CollectProgress:
+        added = self.capture.labelled
+        rate = self.meter.rate(added)
+        left = self.target - self.start_count - added
+        return CollectProgress(
+            samples=self.start_count + added,
+            target=self.target,
+            added=added,
+            segment_id=-1 if self.segment_id is None else self.segment_id,
+            elapsed_s=self.meter.elapsed_s(),
+            rate_sps=rate,
+            eta_s=left / rate if rate > 0 else None,
+        )
+
+    def finish(self, cell_start_s: float) -> CollectResult:
+        added = self.writer.count - self.start_count
+        seconds = self.meter.elapsed_s()
+        return CollectResult(
+            samples=self.writer.count,
+            target=self.target,
+            added=added,
+            complete=self.writer.count >= self.target,
+            stopped=self.stop_event.is_set(),
+            seconds=seconds,
+            rate_sps=added / seconds if seconds > 0 else 0.0,
+            segments_run=self.segments_run,
+            last_segment=self.segment_id,
+            skipped_frames=self.capture.skipped,
+            clamps=self.safe_arm.clamp_count,
+            cell_seconds=self.cell.clock.now() - cell_start_s,
+        )
+
+
+def collect(
+    cell: Any,
+    profile: Any,
+    p0: P0,
+    family: str,
+    n: int,
+    writer: Any,
+    progress_cb: ProgressCallback | None = None,
+    stop_event: threading.Event | None = None,
+) -> CollectResult:
+    """Collect until ``writer`` holds ``n`` samples or ``stop_event`` is set; the caller closes the writer.
+
+    ``progress_cb`` runs in the control loop (at most every 0.1 s): it must return at once.
+
+    The seed comes from the writer's meta (so a resumed run replans the same path). Raises the motion
+    core's PlanningError/SafetyError/HardwareError after stopping the arm; every sample written before
+    stays valid. The arm is left at rest.
+    """
+    run = _Run(cell, profile, p0, family, n, writer, progress_cb, stop_event)
+    cell_start_s = cell.clock.now()
+    resume = resume_point(writer)
+    if resume is not None:
+        log.info("resuming at segment %d from %d samples", resume[0], writer.count)
+    try:
+        run.run(resume, int(writer.meta.get("seed", 0)))
+    except BaseException:
+        run.shutdown(quiet=True)  # the first error is the one to report
+        raise
+    run.shutdown(quiet=False)
+    run.report(force=True)
+    result = run.finish(cell_start_s)
+    log.info(
+        "collected %d samples (%d in the dataset, target %d) in %.1f s, %.1f samples/s%s",
+        result.added, result.samples, result.target, result.seconds, result.rate_sps,
+        " (stopped)" if result.stopped else "",
+    )  # fmt: skip
+    return result

@@ -1,0 +1,139 @@
+"""Trajectory families: each stays inside its declared region and the safety box, and covers it."""
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from app.config import load_profile
+from app.control import trajectories as tr
+from app.errors import ConfigError, PlanningError
+from app.geometry import pose_to_matrix, rotation_angle_between
+
+PROFILE = load_profile("sim")
+# A P0 like the twin's default: 12 cm above a cube at (0, -0.45), tool pointing down.
+P0 = np.array([0.0, -0.45, 0.145, np.pi, 0.0, 0.0])
+
+
+def sampled_offsets(segments, per_segment=25):
+    return np.array([s.point(f) for s in segments for f in np.linspace(0.0, 1.0, per_segment)])
+
+
+@pytest.mark.parametrize("family", tr.FAMILIES)
+def test_every_family_stays_inside_its_region_and_the_safety_box(family):
+    cfg = tr.family_config(PROFILE.collect, family)
+    region = tr.region_of(family, cfg)
+    tr.check_region_in_workspace(P0, region, PROFILE.safety)  # the default family fits the default box
+    lo, hi = np.array(PROFILE.safety.workspace_min_m), np.array(PROFILE.safety.workspace_max_m)
+    for pass_index in range(3):
+        segments = tr.pass_segments(family, cfg, pass_index, seed=3, first_id=0)
+        for offset in sampled_offsets(segments):
+            assert region.contains(offset), (family, pass_index, offset)
+            p = tr.offset_to_pose(P0, offset)[:3]
+            assert np.all(p >= lo) and np.all(p <= hi) and p[2] >= PROFILE.safety.min_tcp_height_m
+
+
+def test_planar_zigzag_spans_the_square_at_fixed_height_and_orientation():
+    cfg = PROFILE.collect.planar
+    half = cfg.side_m / 2
+    segments = tr.pass_segments("planar", cfg, 0, seed=0, first_id=0)
+    points = sampled_offsets(segments)
+    assert np.allclose(points[:, 2:], 0.0)  # height and yaw fixed
+    assert points[:, 0].min() == pytest.approx(-half) and points[:, 0].max() == pytest.approx(half)
+    assert points[:, 1].min() == pytest.approx(-half) and points[:, 1].max() == pytest.approx(half)
+    rows = sorted({round(float(s.start[1]), 9) for s in segments if abs(s.end[0] - s.start[0]) > 1e-9})
+    assert len(rows) == cfg.rows  # one row per requested line, evenly spaced over the side
+    assert np.allclose(np.diff(rows), cfg.side_m / (cfg.rows - 1))
+    for a, b in itertools.pairwise(segments):
+        assert np.allclose(a.end, b.start)  # one continuous zig-zag: no transit inside a pass
+    # every point of the square is near the path: no cell of a 5 mm grid is farther than half a row
+    grid = np.stack(np.meshgrid(*[np.linspace(-half, half, 21)] * 2), -1).reshape(-1, 2)
+    dense = sampled_offsets(segments, per_segment=400)[:, :2]
+    nearest = np.min(np.linalg.norm(grid[:, None, :] - dense[None, :, :], axis=2), axis=1)
+    assert nearest.max() <= cfg.side_m / (cfg.rows - 1) / 2 + 1e-3  # + the sampling step
+
+
+def test_planar_rot_covers_the_yaw_range_independently_of_position():
+    cfg = PROFILE.collect.planar_rot
+    yaw_max = np.radians(cfg.yaw_range_deg)
+    segments = tr.pass_segments("planar-rot", cfg, 0, seed=0, first_id=0)
+    points = sampled_offsets(segments)
+    assert points[:, 3].min() == pytest.approx(-yaw_max) and points[:, 3].max() == pytest.approx(yaw_max)
+    assert np.allclose(points[:, 2], 0.0)
+    # yaw must not be a function of x: in each x band both signs of yaw occur
+    for band in np.linspace(-cfg.side_m / 2, cfg.side_m / 2, 5)[:-1]:
+        inside = points[(points[:, 0] >= band) & (points[:, 0] < band + cfg.side_m / 4)]
+        assert inside[:, 3].min() < -yaw_max / 3 and inside[:, 3].max() > yaw_max / 3
+    assert abs(np.corrcoef(points[:, 0], points[:, 3])[0, 1]) < 0.5
+
+
+@pytest.mark.parametrize("family", ["cone", "cone-rot"])
+def test_cone_has_every_requested_height_and_approaches_p0(family):
+    cfg = tr.family_config(PROFILE.collect, family)
+    segments = tr.pass_segments(family, cfg, 0, seed=5, first_id=10)
+    assert [s.segment_id for s in segments] == list(range(10, 10 + len(segments)))
+    assert len(segments) == cfg.grid**2 * cfg.heights
+    starts = np.array([s.start for s in segments])
+    heights = sorted({round(float(z), 9) for z in starts[:, 2]})
+    assert np.allclose(heights, np.linspace(cfg.height_min_m, cfg.height_max_m, cfg.heights))
+    assert np.allclose(sorted({round(float(x), 9) for x in starts[:, 0]}), np.linspace(-0.05, 0.05, cfg.grid))
+    for s in segments:
+        assert np.allclose(s.end, 0.0)  # every approach ends at P0
+    if family == "cone-rot":
+        levels = np.linspace(-np.radians(cfg.yaw_range_deg), np.radians(cfg.yaw_range_deg), cfg.yaw_steps)
+        assert np.allclose(sorted(set(np.round(starts[:, 3], 12))), levels)
+        # each yaw level is used at several heights (yaw is not tied to height)
+        for level in levels:
+            assert len({round(float(z), 6) for z in starts[np.isclose(starts[:, 3], level), 2]}) > 1
+    else:
+        assert np.allclose(starts[:, 3], 0.0)
+
+
+def test_later_passes_differ_but_are_reproducible():
+    for family in tr.FAMILIES:
+        cfg = tr.family_config(PROFILE.collect, family)
+        first = [s.start for s in tr.pass_segments(family, cfg, 0, 1, 0)]
+        second = [s.start for s in tr.pass_segments(family, cfg, 1, 1, 0)]
+        again = [s.start for s in tr.pass_segments(family, cfg, 1, 1, 0)]
+        assert not np.allclose(np.array(first)[: len(second)], np.array(second)[: len(first)])
+        assert np.allclose(second, again)
+
+
+def test_iter_segments_numbers_across_passes_and_resumes_from_an_id():
+    cfg = dataclasses.replace(PROFILE.collect.planar, rows=3)
+    per_pass = tr.segments_per_pass("planar", cfg, 0)
+    it = tr.iter_segments("planar", cfg, seed=0)
+    ids = [next(it).segment_id for _ in range(3 * per_pass)]
+    assert ids == list(range(3 * per_pass))
+    resumed = tr.iter_segments("planar", cfg, seed=0, from_id=per_pass + 2)
+    first = next(resumed)
+    reference = tr.pass_segments("planar", cfg, 1, 0, per_pass)[2]
+    assert first.segment_id == per_pass + 2 and np.allclose(first.start, reference.start)
+
+
+def test_offsets_map_to_poses_and_back():
+    offset = np.array([0.02, -0.03, 0.05, 0.4])
+    pose = tr.offset_to_pose(P0, offset)
+    assert np.allclose(tr.pose_to_offset(P0, pose), offset)
+    # the yaw is about the tool z axis: the tool z axis stays pointing down
+    assert np.allclose(pose_to_matrix(pose)[:3, 2], [0, 0, -1])
+    assert rotation_angle_between(pose_to_matrix(pose)[:3, :3], pose_to_matrix(P0)[:3, :3]) == pytest.approx(
+        0.4
+    )
+
+
+def test_a_region_outside_the_safety_box_is_refused_with_the_fix():
+    low_p0 = P0.copy()
+    low_p0[0] = 0.78  # 2 cm inside the box edge: a 10 cm square sticks out
+    region = tr.region_of("planar", PROFILE.collect.planar)
+    with pytest.raises(PlanningError, match=r"outside the safety box.*side_m"):
+        tr.check_region_in_workspace(low_p0, region, PROFILE.safety)
+
+
+def test_unknown_family_and_inverted_heights_are_config_errors():
+    with pytest.raises(ConfigError, match="planar, planar-rot, cone, cone-rot"):
+        tr.family_config(PROFILE.collect, "spiral")
+    bad = dataclasses.replace(PROFILE.collect.cone, height_min_m=0.2)
+    with pytest.raises(ConfigError, match="height_min_m"):
+        next(tr.iter_segments("cone", bad, 0))
