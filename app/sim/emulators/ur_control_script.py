@@ -6,12 +6,18 @@ out int 1 = integer result, out int 2 = async progress word, out double 0..5 = v
 Real-time commands (servo/speed) are applied every cycle while they stay in the command register and
 answer READY; any other command runs once (a blocking motion holds DONE back until it has finished)
 and the loop then waits for the client's clear (command 0).
+
+Not emulated: path moves (command 45: a runtime error stops the program, so the client's call fails
+instead of hanging), force mode (the arm just holds), the watchdog, contact detection and jogging
+(answered DONE without effect). ``triggerProtectiveStop()`` returns False: the stop ends the program
+before it can answer DONE.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +34,9 @@ from app.sim.emulators.ur_motion import (
     SpeedLinear,
     Stop,
 )
+
+if TYPE_CHECKING:
+    from app.sim.emulators.ur_controller import URController
 
 log = logging.getLogger(__name__)
 
@@ -73,15 +82,15 @@ class ControlScript:
             ctrl.regs.out_double[self.od + k] = float(v)
 
     # ----- program lifecycle ---------------------------------------------------------------------------
-    def begin(self, ctrl) -> None:
+    def begin(self, ctrl: URController) -> None:
         self.out_int(ctrl, 0, READY)
 
-    def end(self, ctrl) -> None:
+    def end(self, ctrl: URController) -> None:
         if self.async_motion is not None:
             self._write_async(ctrl, running=False)
             self.async_motion = None
 
-    def step(self, ctrl) -> None:
+    def step(self, ctrl: URController) -> None:
         self._update_async(ctrl)
         if self.waiting is not None:
             if not self.waiting():

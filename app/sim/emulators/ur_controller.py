@@ -3,6 +3,11 @@
 Every period the cycle runs the control program's register loop, advances the active motion, lets the
 backend follow it and publishes one snapshot that the RTDE connections stream. All state sits behind one
 lock: the RTDE, dashboard and script-port threads only write inputs or call the methods below.
+
+Safety, as modelled here: a protective stop halts the arm and ends the running program (so a client must
+re-upload it, as ur_rtde users do with ``reuploadScript()`` after the unlock); ``unlock protective stop`` is
+refused for ``unlock_delay_s`` after the stop (5 s on a UR); no program starts while the robot is
+stopped or not RUNNING. An emergency stop also powers the arm off (``power on`` + ``brake release``).
 """
 
 from __future__ import annotations
@@ -75,6 +80,7 @@ class URController:
         self.protective_stop_at: float | None = None
         self.remote_control = True
         self.teach_mode = False
+        self._last_refusal = ""
         self.stream_frozen_until = 0.0
         self.payload_kg, self.payload_cog_m = 0.0, [0.0, 0.0, 0.0]
         self.set_tcp(tcp_offset_pose)
@@ -105,14 +111,15 @@ class URController:
 
     def start_motion(self, motion: Motion) -> bool:
         if not self.motion_allowed:
-            log.warning(
-                "%s refused: robot mode %s, safety %s, teach mode %s",
-                motion.name,
-                ROBOT_MODES.get(self.robot_mode),
-                SAFETY_MODES.get(self.safety_mode),
-                self.teach_mode,
+            reason = (
+                f"{motion.name} refused: robot mode {ROBOT_MODES.get(self.robot_mode)}, safety "
+                f"{SAFETY_MODES.get(self.safety_mode)}, teach mode {self.teach_mode}"
             )
+            if reason != self._last_refusal:  # a servo stream repeats it 500 times a second
+                log.warning(reason)
+                self._last_refusal = reason
             return False
+        self._last_refusal = ""
         self.motion = motion
         return True
 

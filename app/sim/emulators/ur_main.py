@@ -189,6 +189,18 @@ def _watch_parent(stop: threading.Event) -> None:
             stop.set()
 
 
+def _start_threads(ctrl: URController, hub: RTDEHub, listeners: dict, stop: threading.Event) -> None:
+    targets = [
+        (hub.serve, (listeners["rtde"], stop)),
+        (serve_dashboard, (listeners["dashboard"], ctrl, stop)),
+        (serve_script_port, (listeners["script"], ctrl, stop)),
+        (run_cycle, (ctrl, hub, stop)),
+        (_watch_parent, (stop,)),
+    ]
+    for target, args in targets:
+        threading.Thread(target=target, args=args, daemon=True, name=f"ur-{target.__name__}").start()
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point for ``python -m app emulate ur`` (argparse namespace from ``add_arguments``)."""
     address = loopback_address(args.host)
@@ -204,18 +216,7 @@ def run(args: argparse.Namespace) -> int:
     )
     hub = RTDEHub(ctrl)
     stop = threading.Event()
-    threads = [
-        threading.Thread(target=hub.serve, args=(listeners["rtde"], stop), name="ur-rtde-accept"),
-        threading.Thread(target=serve_dashboard, args=(listeners["dashboard"], ctrl, stop), name="ur-dash"),
-        threading.Thread(target=serve_script_port, args=(listeners["script"], ctrl, stop), name="ur-script"),
-        threading.Thread(target=run_cycle, args=(ctrl, hub, stop), name="ur-cycle"),
-        threading.Thread(target=_watch_parent, args=(stop,), name="ur-parent"),
-    ]
-    if not args.ignore_stdin:
-        threads.append(threading.Thread(target=_watch_stdin, args=(ctrl, stop), name="ur-stdin"))
-    for thread in threads:
-        thread.daemon = True
-        thread.start()
+    _start_threads(ctrl, hub, listeners, stop)
     _emit(
         {
             "event": "listening",
@@ -227,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
         }
     )
     log.info("UR emulator on %s (backend %s, %s scheduling)", address, backend.name, scheduling)
+    if not args.ignore_stdin:  # after "listening": every answer on stdout follows it
+        threading.Thread(target=_watch_stdin, args=(ctrl, stop), daemon=True, name="ur-stdin").start()
     try:
         stop.wait()
     finally:
