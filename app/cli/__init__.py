@@ -15,11 +15,24 @@ from app.errors import AppError
 
 COMMAND_MODULES = [
     "app.cli.sim_cmd",
+    "app.cli.dataset_cmd",
+    "app.cli.learn_cmd",
+    "app.cli.teach_cmd",
+    "app.cli.collect_cmd",
+    "app.cli.emulate_cmd",
+    "app.cli.doctor_cmd",
+    "app.cli.trials_cmd",
+    "app.cli.demo_cmd",
+    "app.cli.tui_cmd",
 ]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m app", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m app",
+        description="Self-supervised visual grasping for a UR5e + RG6: twin, real cell, learning, operator UI. "
+        "With no command the operator's terminal UI opens.",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module_name in COMMAND_MODULES:

@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from app.cell_factory import MonotonicClock, open_cell  # noqa: F401 (MonotonicClock: re-export)
 from app.cli.output import add_common, emit
 from app.config import load_profile
 from app.control.collect import CollectProgress, collect
@@ -39,44 +40,10 @@ log = logging.getLogger(__name__)
 EXIT_INTERRUPTED = 130
 
 
-class MonotonicClock:
-    """The real cell's clock: ``time.monotonic()``, the clock the drivers stamp states and frames with."""
-
-    realtime = True
-
-    def now(self) -> float:
-        return time.monotonic()
-
-    def sleep(self, duration_s: float) -> None:
-        time.sleep(max(0.0, duration_s))
-
-
 def build_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> Any:
-    """The twin (rendering at ``image_size_px``) or the connected real cell of a profile (``kind``)."""
-    if profile.kind == "sim":
-        from app.sim import build_twin_cell
-
-        return build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
-    from app.hw.contracts import Cell
-    from app.hw.rg6 import RG6Gripper
-    from app.hw.ur5e import UR5eArm
-    from app.hw.usb_camera import UsbCamera
-
-    opened: list[Any] = []
-    try:
-        arm = UR5eArm(profile.arm, profile.motion)
-        arm.connect()
-        opened.append(arm)
-        gripper = RG6Gripper(profile.gripper)
-        gripper.connect()
-        opened.append(gripper)
-        camera = UsbCamera(profile.camera).open()
-    except BaseException:
-        for device in reversed(opened):  # a half-built cell must not keep the arm connected
-            with contextlib.suppress(Exception):
-                device.close()
-        raise
-    return Cell(arm=arm, gripper=gripper, camera=camera, clock=MonotonicClock(), kind="real")
+    """The twin (its ``TwinCell``, rendering at ``image_size_px``) or the connected real cell (``kind``)."""
+    cell = open_cell(profile, image_size_px)
+    return cell if cell.twin is None else cell.twin  # the twin helpers (object pose, placing) stay reachable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -106,9 +73,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 class ProgressBar:
     """One stderr line: samples, rate and ETA (rewritten in place on a terminal, else every 2 s)."""
 
-    def __init__(self, stream=sys.stderr) -> None:
-        self.stream = stream
-        self.tty = stream.isatty()
+    def __init__(self, stream=None) -> None:
+        self.stream = sys.stderr if stream is None else stream  # bound at call time, not import time
+        self.tty = self.stream.isatty()
         self._last_line_s = 0.0
 
     def __call__(self, p: CollectProgress) -> None:

@@ -41,8 +41,10 @@ class GripperConfig:
 
 @dataclass(frozen=True)
 class CameraConfig:
-    source: str = choice("twin", ("twin", "usb", "file"))
-    device: str = text("0", "usb: index or /dev/v4l/by-id path; file: a video file or image folder")
+    source: str = choice("twin", ("twin", "usb", "file", "url"))
+    device: str = text(
+        "0", "usb: index or /dev/v4l/by-id path; file: a video file or image folder; url: an MJPEG http URL"
+    )
     width_px: int = num(640, 16, 4096)
     height_px: int = num(480, 16, 4096)
     fps: float = num(30.0, 1.0, 240.0)
@@ -236,6 +238,7 @@ class ControllerConfig:
     finger_tolerance_m: float = num(0.02, 0.001, 0.2, "twin success: object centre near the TCP axis")
     grip_width_tolerance_mm: float = num(10.0, 0.1, 160.0, "gripper success: width near the object's")
     verifier: str = choice("auto", ("auto", "twin", "gripper"), "auto: twin ground truth on the twin")
+    inference_threads: int = num(1, 0, 64, "torch threads while servoing (batch of one); 0 = leave as is")
 
 
 @dataclass(frozen=True)

@@ -202,10 +202,15 @@ class SafeArm:
         return self.latest_state
 
     def stream_start_pose(self) -> np.ndarray:
-        """Where a new motion starts: the last setpoint while streaming, else the measured TCP pose."""
+        """Where a new motion starts: the last setpoint while streaming, else the measured TCP pose.
+
+        Always reads the state afresh: between two motions something else (a gripper move on the
+        twin's fast clock) may have advanced the cell clock, so a cached read would be stale.
+        """
+        state = self.read_state()
         if self._step_reference is not None:
             return self._step_reference.copy()
-        return np.array(self.cycle_state().tcp_pose_in_base, dtype=float)
+        return np.array(state.tcp_pose_in_base, dtype=float)
 
     def servo(self, tcp_pose_in_base: np.ndarray, on_violation: Action | None = None) -> np.ndarray:
         """Check and send one setpoint; returns the pose actually sent.

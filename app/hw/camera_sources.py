@@ -1,4 +1,5 @@
-"""Where the camera grabber gets its images: a V4L2 device, or a video file / image folder standing in.
+"""Where the camera grabber gets its images: a V4L2 device, an MJPEG stream over HTTP (an IP camera, or the
+UR emulator's twin camera), or a video file / image folder standing in.
 
 Each source has ``open()`` (HardwareError when it cannot), ``grab()`` (True when a frame was captured;
 blocks until the next one) and ``retrieve()`` (the BGR image of the last grab, or None). File sources
@@ -89,6 +90,61 @@ class V4L2Source:
                 "camera %s gave %dx%d instead of the requested %dx%d",
                 self.cfg.device, width, height, self.cfg.width_px, self.cfg.height_px,
             )  # fmt: skip
+        self._cap = cap
+
+    def grab(self) -> bool:
+        return self._cap is not None and self._cap.grab()
+
+    def retrieve(self) -> np.ndarray | None:
+        if self._cap is None:
+            return None
+        ok, image = self._cap.retrieve()
+        return image if ok else None
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class UrlSource:
+    """An MJPEG-over-HTTP stream through OpenCV's FFMPEG backend, with bounded open and read waits."""
+
+    OPEN_TIMEOUT_MS = 3000
+    READ_TIMEOUT_MS = 1000  # a stream silent this long counts as a failed grab (the grabber reopens it)
+
+    def __init__(self, cfg: CameraConfig, stop: threading.Event) -> None:
+        if not cfg.device.startswith(("http://", "https://")):
+            raise ConfigError(
+                f"camera.device = {cfg.device!r} is not an http URL: with camera.source = 'url' give the "
+                f"stream's address, e.g. 'http://127.0.0.2:8081/wrist.mjpg'"
+            )
+        self.url = cfg.device
+        self.description = f"camera stream {cfg.device}"
+        self.ended = False
+        self.requested_px = self.size_px = (cfg.width_px, cfg.height_px)
+        self.mode = ""
+        self._cap: cv2.VideoCapture | None = None
+
+    def open(self) -> None:
+        params = [
+            cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, self.OPEN_TIMEOUT_MS,
+            cv2.CAP_PROP_READ_TIMEOUT_MSEC, self.READ_TIMEOUT_MS,
+        ]  # fmt: skip
+        cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG, params)
+        if not cap.isOpened():
+            cap.release()
+            raise HardwareError(
+                f"cannot open the camera stream {self.url} within {self.OPEN_TIMEOUT_MS / 1000:g} s: check "
+                f"that the camera (or `python -m app emulate ur`, which serves the twin's) is running and "
+                f"that camera.device is its URL"
+            )
+        width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        self.size_px = (width, height)
+        self.mode = f"{width}x{height} {fourcc_text(cap.get(cv2.CAP_PROP_FOURCC))} over HTTP"
+        if self.size_px != self.requested_px:
+            log.warning("camera stream %s is %dx%d, the profile says %dx%d", self.url, width, height,
+                        *self.requested_px)  # fmt: skip
         self._cap = cap
 
     def grab(self) -> bool:
@@ -206,11 +262,13 @@ def make_source(cfg: CameraConfig, stop: threading.Event, loop: bool):
     """The frame source for ``camera.source``; the twin's camera lives in app.sim, not here."""
     if cfg.source == "usb":
         return V4L2Source(cfg, stop)
+    if cfg.source == "url":
+        return UrlSource(cfg, stop)
     if cfg.source == "file":
         if Path(cfg.device).is_dir():
             return ImageFolderSource(cfg, stop, loop)
         return VideoFileSource(cfg, stop, loop)
     raise ConfigError(
-        f"camera.source = {cfg.source!r} is not a real camera: UsbCamera handles 'usb' and 'file' "
-        f"(the twin's camera is built by app.sim)"
+        f"camera.source = {cfg.source!r} is not a real camera: UsbCamera handles 'usb' and 'file', and "
+        f"'url' for a stream (the twin's camera is built by app.sim)"
     )

@@ -176,7 +176,7 @@ class TwinCamera:
     def wait_newer(self, seq: int, timeout_s: float) -> Frame:
         self._check_open()
         self._mark_read(self._clock.now())
-        newer = lambda: self._seq > seq  # noqa: E731
+        newer = lambda: self._latest is not None and self._seq > seq  # noqa: E731
         if self._clock.realtime:
             with self._cond:
                 ok = self._cond.wait_for(lambda: newer() or self._closed, timeout_s) and not self._closed

@@ -74,19 +74,25 @@ class TwinBackend:
 
     name = "twin"
 
-    def __init__(self, profile):
+    def __init__(self, profile, camera_size_px: tuple[int, int] | None = None):
         import dataclasses
 
         from app.sim import build_twin_cell
 
         fast = dataclasses.replace(profile, sim=dataclasses.replace(profile.sim, clock="fast"))
-        self._cell = build_twin_cell(fast, image_size_px=(64, 48))  # the camera is never read here
+        # The twin's own camera is never read here; the offscreen buffer fits the emulator's camera stream.
+        self._cell = build_twin_cell(fast, image_size_px=camera_size_px or (64, 48))
         self._arm = self._cell.arm
         self._t_flange_tcp = np.eye(4)
         self._t_flange_tcp[:3, 3] = np.asarray(profile.arm.tcp_offset_m, dtype=float)
         self._free_drive = False
         self._q = np.array(self._arm.read_state().joints_rad, dtype=float)
         self._qd = np.zeros(6)
+
+    @property
+    def twin_cell(self):
+        """The twin behind this arm (the emulator's wrist camera renders its scene)."""
+        return self._cell
 
     def actual(self) -> tuple[np.ndarray, np.ndarray]:
         return self._q.copy(), self._qd.copy()
@@ -111,9 +117,9 @@ class TwinBackend:
         self._cell.close()
 
 
-def build_backend(name: str, profile) -> ArmBackend:
+def build_backend(name: str, profile, camera_size_px: tuple[int, int] | None = None) -> ArmBackend:
     if name == "kinematic":
         return KinematicBackend(np.asarray(profile.arm.home_joints_rad, dtype=float))
     if name == "twin":
-        return TwinBackend(profile)
+        return TwinBackend(profile, camera_size_px)
     raise ConfigError(f"unknown UR emulator backend {name!r}: choose 'kinematic' or 'twin'")

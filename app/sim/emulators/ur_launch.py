@@ -60,6 +60,11 @@ class UREmulatorProcess:
         return self.proc.pid if self.proc else None
 
     @property
+    def camera_url(self) -> str | None:
+        """The wrist camera stream (twin backend), or None."""
+        return self.ready.get("camera")
+
+    @property
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
@@ -146,6 +151,10 @@ class UREmulatorProcess:
 
     def state(self) -> dict:
         return self.command("state")
+
+    def set_camera(self, streaming: bool) -> None:
+        """Pause (False) or resume the wrist camera stream: a camera that stalls."""
+        self.command(f"camera {'on' if streaming else 'off'}")
 
     # ----- lifetime ------------------------------------------------------------------------------------
     def kill(self) -> None:

@@ -4,9 +4,13 @@ on 30003, bound to one loopback address only, so several emulators run side by s
 
 Once listening it writes one JSON line to stdout: ``{"event": "listening", "host": ..., "ports": ...}``.
 It exits when stdin closes or its parent process dies, so a test run never leaves one behind.
+With the twin backend it also serves the wrist camera as MJPEG over HTTP on ``--camera-port`` (8081) of
+the same address (``http://HOST:8081/wrist.mjpg``, in the listening line's ``camera``), rendered from the
+twin's scene; a real-cell profile reads it with ``camera.source = "url"``.
 Fault switches are lines on stdin, each answered by one JSON line on stdout:
 ``protective_stop``, ``emergency_stop on|off``, ``stop_program``, ``freeze <ms>`` (no data packages for that
-long), ``remote_control on|off``, ``place <6 joints, rad>``, ``state``, ``quit``.
+long), ``remote_control on|off``, ``place <6 joints, rad>``, ``camera on|off`` (pause the stream), ``state``,
+``quit``.
 A dropped connection is emulated by killing the process: dropping the sockets of a live controller makes
 ur_rtde's automatic reconnect loop and deadlock its caller, which a real controller never provokes.
 """
@@ -27,6 +31,7 @@ import numpy as np
 
 from app.config.loader import load_profile
 from app.errors import AppError, ConfigError
+from app.sim.emulators.camera_twin import DEFAULT_CAMERA_PORT, parse_size, start_twin_camera
 from app.sim.emulators.ur_backend import build_backend
 from app.sim.emulators.ur_controller import URController
 from app.sim.emulators.ur_dashboard import serve_dashboard
@@ -58,6 +63,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--ignore-stdin", action="store_true", help="do not exit when stdin closes (the parent watch stays)"
+    )
+    parser.add_argument(
+        "--camera-port",
+        type=int,
+        default=DEFAULT_CAMERA_PORT,
+        help=f"twin backend: serve the wrist camera as MJPEG over HTTP on this port of --host "
+        f"(default {DEFAULT_CAMERA_PORT}; 0: no camera)",
+    )
+    parser.add_argument("--camera-fps", type=float, default=None, help="default: the profile's camera.fps")
+    parser.add_argument(
+        "--camera-size", type=parse_size, default=None, metavar="WxH", help="default: the profile's camera"
     )
     parser.add_argument(
         "--no-realtime",
@@ -143,7 +159,7 @@ def run_cycle(ctrl: URController, hub: RTDEHub, stop: threading.Event) -> None:
         stop.set()
 
 
-def apply_command(ctrl: URController, line: str) -> dict:
+def apply_command(ctrl: URController, line: str, camera=None) -> dict:
     """One fault-switch line from stdin -> the JSON answer."""
     words = line.split()
     try:
@@ -160,8 +176,11 @@ def apply_command(ctrl: URController, line: str) -> dict:
             ctrl.remote_control = rest == ["on"]
         elif name == "place" and len(rest) == 6:
             ctrl.place(np.array([float(v) for v in rest]))
+        elif name == "camera" and rest in (["on"], ["off"]) and camera is not None:
+            camera.set_paused(rest == ["off"])
         elif name == "state":
-            return {"event": "state", "command": line, **ctrl.state_report()}
+            extra = {} if camera is None else {"camera": camera.stats()}
+            return {"event": "state", "command": line, **ctrl.state_report(), **extra}
         else:
             raise ConfigError(
                 f"unknown emulator command {line!r}: see python -m app.sim.emulators.ur_main -h"
@@ -171,13 +190,13 @@ def apply_command(ctrl: URController, line: str) -> dict:
     return {"event": "ack", "command": line}
 
 
-def _watch_stdin(ctrl: URController, stop: threading.Event) -> None:
+def _watch_stdin(ctrl: URController, stop: threading.Event, camera=None) -> None:
     for raw in sys.stdin:
         line = raw.strip()
         if line == "quit":
             break
         if line:
-            _emit(apply_command(ctrl, line))
+            _emit(apply_command(ctrl, line, camera))
     stop.set()
 
 
@@ -207,7 +226,8 @@ def run(args: argparse.Namespace) -> int:
     scheduling = "normal" if args.no_realtime else request_realtime()
     profile = load_profile(args.profile)
     listeners = {name: _listen(address, port) for name, port in PORTS.items()}
-    backend = build_backend(args.backend, profile)
+    camera_size = _camera_size_px(args, profile)
+    backend = build_backend(args.backend, profile, camera_size)
     ctrl = URController(
         backend,
         np.concatenate([profile.arm.tcp_offset_m, [0.0, 0.0, 0.0]]),
@@ -216,27 +236,53 @@ def run(args: argparse.Namespace) -> int:
     )
     hub = RTDEHub(ctrl)
     stop = threading.Event()
-    _start_threads(ctrl, hub, listeners, stop)
-    _emit(
-        {
-            "event": "listening",
-            "host": address,
-            "ports": PORTS,
-            "backend": backend.name,
-            "pid": os.getpid(),
-            "scheduling": scheduling,
-        }
-    )
-    log.info("UR emulator on %s (backend %s, %s scheduling)", address, backend.name, scheduling)
-    if not args.ignore_stdin:  # after "listening": every answer on stdout follows it
-        threading.Thread(target=_watch_stdin, args=(ctrl, stop), daemon=True, name="ur-stdin").start()
+    camera = None
     try:
+        camera = _start_camera(args, address, profile, backend)
+        _start_threads(ctrl, hub, listeners, stop)
+        _emit(
+            {
+                "event": "listening",
+                "host": address,
+                "ports": PORTS,
+                "backend": backend.name,
+                "camera": None if camera is None else camera.url,
+                "pid": os.getpid(),
+                "scheduling": scheduling,
+            }
+        )
+        log.info("UR emulator on %s (backend %s, %s scheduling)", address, backend.name, scheduling)
+        if not args.ignore_stdin:  # after "listening": every answer on stdout follows it
+            threading.Thread(
+                target=_watch_stdin, args=(ctrl, stop, camera), daemon=True, name="ur-stdin"
+            ).start()
         stop.wait()
     finally:
+        stop.set()
+        if camera is not None:
+            camera.close()
         for sock in listeners.values():
             sock.close()
         backend.close()
     return 0
+
+
+def _camera_size_px(args: argparse.Namespace, profile) -> tuple[int, int] | None:
+    """The wrist camera stream's (width, height), or None without one (kinematic, --camera-port 0)."""
+    if args.backend != "twin" or not args.camera_port:
+        return None
+    return args.camera_size or (profile.camera.width_px, profile.camera.height_px)
+
+
+def _start_camera(args: argparse.Namespace, address: str, profile, backend):
+    """Start the twin's wrist camera stream, or return None when there is none."""
+    size = _camera_size_px(args, profile)
+    twin_cell = getattr(backend, "twin_cell", None)
+    if size is None or twin_cell is None:
+        return None
+    fps = args.camera_fps or profile.camera.fps
+    server, _ = start_twin_camera(twin_cell, address, args.camera_port, fps, size, profile.camera.noise_std)
+    return server
 
 
 def main(argv: list[str] | None = None) -> int:

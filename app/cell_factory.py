@@ -1,0 +1,125 @@
+"""The one place that builds a cell from a profile: ``open_cell(profile) -> OpenedCell``.
+
+- ``kind = "sim"``: the MuJoCo twin (``app.sim.build_twin_cell``) behind the contracts; the ``TwinCell``
+  (object pose, teleports, scene) stays reachable as ``cell.twin``.
+- ``kind = "real"``: the UR5e over RTDE, the RG6 over Modbus TCP and the camera, connected in that order
+  with the cell's ``MonotonicClock`` (the clock the drivers stamp states and frames with). A device that
+  does not connect raises an error naming the device and its address, after closing what was opened.
+
+Front ends that want each link separately (the TUI, the doctor) call ``connect_device(profile, name)``.
+Drivers are imported on use, so building the twin never loads ur_rtde or pymodbus.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from app.errors import ConfigError, HardwareError
+from app.hw.contracts import Cell
+
+log = logging.getLogger(__name__)
+
+REAL_DEVICES = ("arm", "gripper", "camera")  # connect order; Cell.close() goes the other way
+
+
+class MonotonicClock:
+    """The real cell's clock (``app.hw.contracts.Clock``): ``time.monotonic()``."""
+
+    realtime = True
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, duration_s: float) -> None:
+        time.sleep(max(0.0, duration_s))
+
+
+@dataclass
+class OpenedCell(Cell):
+    """A ``Cell`` plus, on the twin, the ``TwinCell`` it came from (None on the real cell)."""
+
+    twin: Any = None
+
+
+def open_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> OpenedCell:
+    """The twin (rendering at ``image_size_px``, default the camera's) or the connected real cell."""
+    if profile.kind == "sim":
+        from app.sim import build_twin_cell
+
+        twin = build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
+        return OpenedCell(
+            arm=twin.arm, gripper=twin.gripper, camera=twin.camera, clock=twin.clock, kind="sim", twin=twin
+        )
+    opened: dict[str, Any] = {}
+    try:
+        for name in REAL_DEVICES:
+            opened[name] = connect_device(profile, name)
+    except BaseException:
+        for device in reversed(list(opened.values())):  # a half-built cell must not keep the arm connected
+            with contextlib.suppress(Exception):
+                device.close()
+        raise
+    log.info("real cell open: %s", ", ".join(f"{n} {device_address(profile, n)}" for n in REAL_DEVICES))
+    return OpenedCell(clock=MonotonicClock(), kind="real", **opened)
+
+
+def device_address(profile: Any, name: str) -> str:
+    """Where a real device of ``profile`` is expected, as an operator would look for it."""
+    if name == "arm":
+        return f"UR5e at {profile.arm.host}"
+    if name == "gripper":
+        g = profile.gripper
+        return f"RG6 at {g.host}:{g.port} unit {g.unit_id}"
+    if name == "camera":
+        c = profile.camera
+        return f"{c.source} camera {c.device}"
+    raise ConfigError(f"unknown cell device {name!r}: choose one of {', '.join(REAL_DEVICES)}")
+
+
+def connect_device(profile: Any, name: str) -> Any:
+    """Connect one real device (``arm``, ``gripper`` or ``camera``) of ``profile``.
+
+    Errors name the device and its address and keep the driver's reason: HardwareError when it does not
+    answer, ConfigError when the profile cannot describe it.
+    """
+    what = f"the {name} ({device_address(profile, name)})"
+    try:
+        return _CONNECT[name](profile)
+    except ConfigError as exc:
+        raise ConfigError(f"{what} cannot be set up: {exc}") from exc
+    except (HardwareError, OSError, RuntimeError) as exc:
+        raise HardwareError(f"{what} did not connect: {exc}") from exc
+
+
+def _connect_arm(profile: Any) -> Any:
+    from app.hw.ur5e import UR5eArm
+
+    arm = UR5eArm(profile.arm, profile.motion)
+    arm.connect()
+    return arm
+
+
+def _connect_gripper(profile: Any) -> Any:
+    from app.hw.rg6 import RG6Gripper
+
+    gripper = RG6Gripper(profile.gripper)
+    gripper.connect()
+    return gripper
+
+
+def _open_camera(profile: Any) -> Any:
+    from app.hw.usb_camera import UsbCamera
+
+    return UsbCamera(profile.camera).open()
+
+
+_CONNECT: dict[str, Callable[[Any], Any]] = {
+    "arm": _connect_arm,
+    "gripper": _connect_gripper,
+    "camera": _open_camera,
+}
