@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 
 # Real-time pacing: sleep until this close to the deadline, then spin; resync if further behind.
 SPIN_S = 0.0004
-MAX_LAG_S = 0.05
+MAX_LAG_S = 0.02  # well under the motion watchdog (25 periods): a catch-up burst must not trip it
 # While a real-time clock runs, a thread computing in Python hands the GIL over after at most this
 # long (CPython's default is 5 ms, more than two control periods).
 SWITCH_INTERVAL_S = 0.0002

@@ -1,0 +1,148 @@
+"""``python -m app train`` and ``python -m app eval``: the pose-correction network from the shell.
+
+    train --dataset DIR [DIR ...] [--epochs N] [--input-size 64] [--arch paper|paper+coordconv|...]
+          [--out MODEL_DIR | --object NAME --family F] [--seed S] [--resume] [--json]
+    eval  --model MODEL_DIR --dataset DIR [DIR ...] [--record] [--json]
+    eval  --table [--models-root models] [--json]
+
+Training settings start from the profile's [train] section; flags override them. Progress goes to
+stderr (logging); with --json the result is one JSON object, the last line on stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from app.cli.output import add_common, emit
+from app.errors import ConfigError
+
+# flag -> TrainConfig field
+_OVERRIDES = {
+    "epochs": "epochs",
+    "input_size": "input_size_px",
+    "arch": "arch",
+    "seed": "seed",
+    "batch_size": "batch_size",
+    "lr": "lr",
+    "device": "device",
+    "threads": "cpu_threads",
+}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    train = subparsers.add_parser("train", help="train a pose-correction model on datasets")
+    train.add_argument("--dataset", nargs="+", required=True, metavar="DIR", help="dataset folder(s)")
+    train.add_argument("--epochs", type=int, help="upper bound on epochs (early stopping may end sooner)")
+    train.add_argument("--input-size", type=int, help="network input side in px (64 or 128)")
+    train.add_argument("--arch", help="'paper' or 'paper+coordconv', '+bn', '+rot6d', '+yaw' combinations")
+    train.add_argument("--seed", type=int)
+    train.add_argument("--batch-size", type=int)
+    train.add_argument("--lr", type=float, help="Adam learning rate")
+    train.add_argument("--device", choices=("auto", "cpu", "cuda"))
+    train.add_argument("--threads", type=int, help="torch CPU threads (fix it to reproduce a run)")
+    _add_model_location(train, out_flag=True)
+    train.add_argument("--resume", action="store_true", help="continue the run from its checkpoint")
+    add_common(train, profile=True)
+    train.set_defaults(func=_train)
+
+    ev = subparsers.add_parser("eval", help="evaluate a model on datasets, or print the results table")
+    ev.add_argument("--model", metavar="MODEL_DIR", help="model folder (holds model.json)")
+    ev.add_argument("--dataset", nargs="+", metavar="DIR", help="dataset folder(s) to evaluate on")
+    ev.add_argument("--table", action="store_true", help="objects x families table of the model store")
+    ev.add_argument("--record", action="store_true", help="append the result to the model's metadata")
+    _add_model_location(ev, out_flag=False)
+    add_common(ev, profile=False)
+    ev.set_defaults(func=_eval)
+
+
+def _add_model_location(parser: argparse.ArgumentParser, out_flag: bool) -> None:
+    if out_flag:
+        parser.add_argument("--out", metavar="MODEL_DIR", help="model folder (default: the store's)")
+    parser.add_argument("--object", help="object name: the model goes to MODELS_ROOT/OBJECT/FAMILY")
+    parser.add_argument("--family", help="data family name (with --object)")
+    parser.add_argument("--models-root", default="models", help="model store root (default: models)")
+
+
+def _train_config(args: argparse.Namespace) -> Any:
+    from app.config.loader import load_profile
+
+    cfg = load_profile(args.profile).train
+    overrides = {
+        field: getattr(args, flag) for flag, field in _OVERRIDES.items() if getattr(args, flag) is not None
+    }
+    return dataclasses.replace(cfg, **overrides)
+
+
+def _model_dir(args: argparse.Namespace, metas: list[dict[str, Any]]) -> tuple[Path, dict[str, Any]]:
+    if args.out and (args.object or args.family):
+        raise ConfigError("give either --out MODEL_DIR or --object NAME --family F, not both")
+    if args.out:
+        return Path(args.out), {k: v for k, v in (("object", args.object), ("family", args.family)) if v}
+    names = {}
+    for key in ("object", "family"):
+        given = getattr(args, key)
+        found = {m.get(key) for m in metas}
+        if given is None and len(found) != 1:
+            raise ConfigError(
+                f"the datasets disagree on their {key} ({', '.join(sorted(map(str, found)))}); "
+                f"name the model with --object NAME --family F or --out MODEL_DIR"
+            )
+        names[key] = given if given is not None else found.pop()
+    return Path(args.models_root) / names["object"] / names["family"], names
+
+
+def _train(args: argparse.Namespace) -> int:
+    from app.dataset import load_for_training
+    from app.learn.model import parse_arch
+    from app.learn.train import train_model
+
+    cfg = _train_config(args)
+    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout)  # a typo fails now, not after loading the data
+    data = load_for_training(args.dataset)
+    folder, names = _model_dir(args, data.metas)
+    result = train_model(data, cfg, folder, resume=args.resume, metadata=names)
+    summary = {"ok": True, **result.summary()}
+    m = result.val_metrics
+    human = (
+        f"model {folder} ({result.spec.name}, {result.spec.input_size_px} px): best epoch "
+        f"{result.best_epoch} of {result.epochs_run} ({result.stopped_reason})\n"
+        + _metrics_text(m, "validation")
+    )
+    return emit(args, summary, human)
+
+
+def _metrics_text(m: dict[str, Any], what: str) -> str:
+    t, r = m["translation_error_m"], m["rotation_error_rad"]
+    return (
+        f"{what}: {m['samples']} samples, accuracy {m['accuracy']:.3f} (t < 5 mm and r < 0.087 rad)\n"
+        f"  translation error m   mean {t['mean']:.4f}  median {t['median']:.4f}  p90 {t['p90']:.4f}\n"
+        f"  rotation error rad    mean {r['mean']:.4f}  median {r['median']:.4f}  p90 {r['p90']:.4f}"
+    )
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from app.learn.evaluate import evaluate_dirs, format_table, record_evaluation, results_table
+
+    if args.table:
+        table = results_table(args.models_root)
+        return emit(args, {"ok": True, **table}, format_table(table))
+    if not args.dataset:
+        raise ConfigError("eval needs --dataset DIR [DIR ...] (or --table for the model store's table)")
+    if args.model and (args.object or args.family):
+        raise ConfigError("give either --model MODEL_DIR or --object NAME --family F, not both")
+    if args.model:
+        model_dir = Path(args.model)
+    elif args.object and args.family:
+        model_dir = Path(args.models_root) / args.object / args.family
+    else:
+        raise ConfigError("eval needs --model MODEL_DIR (or --object NAME --family F)")
+    report = evaluate_dirs(model_dir, args.dataset)
+    if args.record:
+        record_evaluation(model_dir, report)
+    human = f"model {model_dir} on {', '.join(args.dataset)}\n" + _metrics_text(report, "evaluation")
+    if report["includes_training_data"]:
+        human += "\nnote: this is the model's training data; evaluate on a held-out run for honest numbers"
+    return emit(args, {"ok": True, **report}, human)

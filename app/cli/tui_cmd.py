@@ -1,0 +1,53 @@
+"""``python -m app tui [--profile P]``: the operator's terminal UI (also what ``python -m app`` opens).
+
+While the UI runs, log records go to the UI's Logs pane instead of stderr (the terminal belongs to it).
+Quitting (ctrl+q) stops every job and the arm, then closes camera, gripper and arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from app.control.p0_store import DEFAULT_DATA_ROOT
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "tui", help="open the operator's terminal UI", description=__doc__.split("\n\n")[0]
+    )
+    parser.add_argument("--profile", default="sim", help="profile name from profiles/ or a TOML path")
+    parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
+    parser.add_argument("--models-root", default="models", help="model store root (default ./models)")
+    parser.add_argument(
+        "--trials-root", default=None, help="trial logs (default: the profile's trials.log_dir)"
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.config import load_profile
+    from app.ui.app import OperatorApp
+    from app.ui.messages import BufferLogHandler
+    from app.ui.session import Session
+
+    profile = load_profile(getattr(args, "profile", "sim"))
+    session = Session(
+        profile,
+        data_root=Path(getattr(args, "data_root", DEFAULT_DATA_ROOT)),
+        models_root=Path(getattr(args, "models_root", "models")),
+        trials_root=getattr(args, "trials_root", None),
+    )
+    root = logging.getLogger()
+    console_handlers = [h for h in root.handlers if isinstance(h, logging.StreamHandler)]
+    for handler in console_handlers:  # stderr would scribble over the UI
+        root.removeHandler(handler)
+    handler = BufferLogHandler(level=root.level or logging.INFO)
+    try:
+        code = OperatorApp(session, handler).run()
+    finally:
+        session.shutdown()
+        for h in console_handlers:
+            root.addHandler(h)
+    return int(code or 0)

@@ -1,0 +1,164 @@
+"""What the coarse-to-fine controller needs of a model, and the shared records of its stages.
+
+A :class:`StageModel` is a predictor (camera frame -> correction to P0 in the tool frame) with what the
+controller checks it against: its label range (widened by the profile's margins), its measurement noise
+for fusion, and where it came from (path + weights hash, for the trial log). ``load_stage_model`` builds
+one from the model store; tests build one around any callable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.control.c2f_checks import LabelRange, label_range_of_model
+from app.control.fusion import MeasurementNoise
+
+log = logging.getLogger(__name__)
+
+
+class CorrectionLike(Protocol):
+    t_xyz_m: np.ndarray
+    q_wxyz: np.ndarray
+
+
+Predictor = Callable[[np.ndarray], CorrectionLike]
+
+
+def error_kind(exc: BaseException) -> str:
+    """``HardwareError`` -> ``hardware_error``: the failure kind of an error the devices raised."""
+    name = type(exc).__name__
+    return "".join("_" + c.lower() if c.isupper() and i else c.lower() for i, c in enumerate(name))
+
+
+class StageFailure(Exception):
+    """A stage ended the trial: ``kind`` is a short machine key, ``reason`` the operator's sentence."""
+
+    def __init__(self, kind: str, reason: str, immediate_stop: bool = False) -> None:
+        super().__init__(reason)
+        self.kind = kind
+        self.reason = reason
+        self.immediate_stop = immediate_stop  # stop the arm now instead of braking along the stream
+
+
+@dataclass
+class StageModel:
+    family: str
+    predict: Predictor
+    label_range: LabelRange  # margins included: a correction outside stops the trial
+    noise: MeasurementNoise
+    model_dir: str = ""
+    weights_sha256: str = ""
+
+    @property
+    def with_yaw(self) -> bool:
+        return self.family.endswith("-rot")
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "family": self.family,
+            "path": self.model_dir,
+            "weights_sha256": self.weights_sha256,
+            "label_range": self.label_range.to_dict(),
+            "noise": {"sigma_m": self.noise.sigma_m, "sigma_rad": self.noise.sigma_rad},
+        }
+
+
+@contextlib.contextmanager
+def inference_threads(threads: int) -> Iterator[None]:
+    """Torch's intra-op threads for the loop's batch-of-one inference, restored afterwards.
+
+    On a 2-core machine under load, two threads made a 32 px prediction 5-20x slower than one (thread
+    hand-offs dominate such small tensors). ``threads = 0`` or a process without torch: no change.
+    """
+    torch = sys.modules.get("torch")
+    if torch is None or threads <= 0:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def widen_for_controller(label_range: LabelRange, controller_cfg: Any) -> LabelRange:
+    return label_range.widened(
+        controller_cfg.label_margin_fraction,
+        controller_cfg.label_margin_m,
+        math.radians(controller_cfg.label_margin_deg),
+    )
+
+
+def load_stage_model(store: Any, object_name: str, family: str, controller_cfg: Any) -> StageModel:
+    """The (object, family) model of a :class:`~app.learn.store.ModelStore`, ready for the loop."""
+    from app.learn.inference import PoseCorrector
+
+    loaded = store.get(object_name, family)
+    meta = loaded.metadata
+    limits = label_range_of_model(meta, loaded.model_dir)
+    corrector = PoseCorrector(loaded)
+    return StageModel(
+        family=family,
+        predict=corrector.predict,
+        label_range=widen_for_controller(limits, controller_cfg),
+        noise=MeasurementNoise.from_metadata(meta),
+        model_dir=str(loaded.model_dir),
+        weights_sha256=str(meta.get("weights_sha256", "")),
+    )
+
+
+@dataclass
+class PredictionEvent:
+    """One frame's prediction as the loop used it (the TUI's per-frame callback gets these)."""
+
+    stage: str
+    frame_seq: int
+    frame_timestamp_s: float
+    t_xyz_m: np.ndarray  # the correction, tool frame at the frame's instant
+    q_wxyz: np.ndarray
+    measured_target_in_base: np.ndarray  # the correction composed with the TCP pose at the frame
+    target_in_base: np.ndarray  # what the servo was told to follow (fused, clamped)
+    latency_s: float
+
+
+@dataclass
+class StageRecord:
+    """How a stage ended: the trial log keeps one per stage."""
+
+    name: str
+    ok: bool
+    end_reason: str  # converged / safety_height / timeout / ... or the failure kind
+    message: str = ""
+    predictions: int = 0
+    cycles: int = 0
+    duration_s: float = 0.0  # cell clock
+    final_tcp_pose_in_base: list[float] = field(default_factory=list)
+    final_target_in_base: list[float] = field(default_factory=list)
+    last_t_xyz_m: list[float] = field(default_factory=list)
+    last_q_wxyz: list[float] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "ok": self.ok,
+            "end_reason": self.end_reason,
+            "message": self.message,
+            "predictions": self.predictions,
+            "cycles": self.cycles,
+            "duration_s": self.duration_s,
+            "final_tcp_pose_in_base": self.final_tcp_pose_in_base,
+            "final_target_in_base": self.final_target_in_base,
+            "last_t_xyz_m": self.last_t_xyz_m,
+            "last_q_wxyz": self.last_q_wxyz,
+            **self.extra,
+        }

@@ -1,0 +1,83 @@
+"""The twin side of a trial: placing the object anew and the ground truth the errors are measured on.
+
+``TwinScene.of(cell, p0, profile)`` is None on a real cell (no ``place_object``): there the operator
+places the object and the true P0 is unknown. On the twin the true P0 of a placement is the taught P0
+carried along with the object: ``T_true = T_obj_new @ inv(T_obj_taught) @ T_p0``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+from app.control.p0_store import P0
+from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
+
+log = logging.getLogger(__name__)
+
+
+class TwinScene:
+    def __init__(self, cell: Any, taught_object_pose_in_base: np.ndarray, p0: P0) -> None:
+        self.cell = cell
+        self.taught_object = np.asarray(taught_object_pose_in_base, dtype=float)
+        self.p0 = p0
+
+    @classmethod
+    def of(cls, cell: Any, p0: P0, profile: Any) -> TwinScene | None:
+        if not (
+            callable(getattr(cell, "place_object", None))
+            and callable(getattr(cell, "object_pose_in_base", None))
+        ):
+            return None
+        taught = p0.extra.get("object_pose_in_base") if isinstance(p0.extra, dict) else None
+        if taught is None:
+            # P0 taught by hand on the twin: the object stood where the profile puts it
+            t = np.eye(4)
+            t[:3, :3] = rot_z(np.radians(profile.scene.object_yaw_deg))
+            t[:3, 3] = [*profile.scene.object_xy_m, float(cell.object_pose_in_base()[2])]
+            taught = matrix_to_pose(t)
+            log.info("P0 records no object pose: the profile's object place is taken as the taught one")
+        return cls(cell, np.asarray(taught, dtype=float), p0)
+
+    def place(self, rng: np.random.Generator, offset_m: float, yaw_range_deg: float) -> dict[str, Any]:
+        """Stand the object at a random offset from its taught place; returns what the log records."""
+        offset = rng.uniform(-offset_m, offset_m, size=2) if offset_m > 0 else np.zeros(2)
+        yaw_range = np.radians(yaw_range_deg)
+        dyaw = float(rng.uniform(-yaw_range, yaw_range)) if yaw_range > 0 else 0.0
+        taught = pose_to_matrix(self.taught_object)
+        yaw = yaw_of(taught[:3, :3]) + dyaw
+        self.cell.place_object(taught[:3, 3][:2] + offset, yaw)
+        return self.placement_record(offset, dyaw)
+
+    def placement_record(self, offset_xy_m: np.ndarray, dyaw_rad: float) -> dict[str, Any]:
+        placed = np.asarray(self.cell.object_pose_in_base(), dtype=float)
+        return {
+            "object_pose_in_base": placed.tolist(),
+            "taught_object_pose_in_base": self.taught_object.tolist(),
+            "offset_xy_m": np.asarray(offset_xy_m, dtype=float).tolist(),
+            "yaw_offset_rad": float(dyaw_rad),
+            "true_p0_pose_in_base": self.true_p0(placed).tolist(),
+        }
+
+    def true_p0(self, object_pose_in_base: np.ndarray) -> np.ndarray:
+        t = pose_to_matrix(object_pose_in_base) @ invert(pose_to_matrix(self.taught_object)) @ self.p0_matrix
+        return matrix_to_pose(t)
+
+    @property
+    def p0_matrix(self) -> np.ndarray:
+        return pose_to_matrix(self.p0.pose)
+
+
+def stage_errors(stage: dict[str, Any], true_p0_pose_in_base: np.ndarray | None) -> dict[str, float | None]:
+    """Planar (x, y) and height error of the TCP at a stage's end against the true P0 (m); None if unknown."""
+    pose = stage.get("final_tcp_pose_in_base") or []
+    if true_p0_pose_in_base is None or len(pose) != 6:
+        return {"planar_error_m": None, "height_error_m": None}
+    truth = np.asarray(true_p0_pose_in_base, dtype=float)
+    tcp = np.asarray(pose, dtype=float)
+    return {
+        "planar_error_m": float(np.hypot(*(tcp[:2] - truth[:2]))),
+        "height_error_m": float(tcp[2] - truth[2]),
+    }

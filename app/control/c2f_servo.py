@@ -1,0 +1,251 @@
+"""The visual servo loop shared by the coarse approach and the planar refinement.
+
+One control cycle per :meth:`ServoStream.step`. Whenever the camera has a new frame, the stage's model
+predicts the correction to P0, the correction is sanity-checked (:mod:`app.control.c2f_checks`), composed
+with the TCP pose *at the frame's capture instant* (interpolated from the state ring, as the labels
+were) into a measurement of P0 in the base frame, optionally fused (:mod:`app.control.fusion`), shaped by
+the stage's policy into a servo target, checked against the servo box, and handed to the jerk-limited
+stream. A bad prediction or target stops the arm at once (nothing of it is sent); a cancel, a timeout or
+a stage end brakes the stream to rest. Stale frames pause the servo (brake, hold) and stop the trial
+after ``controller.stale_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from app.config.schema import MotionConfig, SafetyConfig
+from app.control.c2f_checks import ServoBox, check_correction
+from app.control.c2f_models import PredictionEvent, StageFailure, StageModel, StageRecord, error_kind
+from app.control.collect_capture import CapturingSafeArm
+from app.control.fusion import TargetEstimator
+from app.control.labels import StateRing, correction_matrix
+from app.control.motion import ServoStream
+from app.control.safety import SafetyFilter
+from app.errors import AppError, HardwareError
+from app.geometry import apply_relative
+from app.hw.contracts import Arm, ArmState, Camera, Clock, Frame
+
+log = logging.getLogger(__name__)
+
+
+class ArmWithHistory:
+    """The safety gate plus a ring of recent arm states: the TCP pose at any recent instant."""
+
+    def __init__(self, arm: Arm, safety_cfg: SafetyConfig, capacity_cycles: int = 500) -> None:
+        self.ring = StateRing(capacity_cycles)
+        self.safe_arm = CapturingSafeArm(arm, SafetyFilter(safety_cfg), self._on_state)
+        self.reset_excursion()
+
+    def _on_state(self, state: ArmState) -> None:
+        self.ring.push(state)
+        p = np.asarray(state.tcp_pose_in_base[:3], dtype=float)
+        self.tcp_lo_m = np.minimum(self.tcp_lo_m, p)
+        self.tcp_hi_m = np.maximum(self.tcp_hi_m, p)
+
+    def reset_excursion(self) -> None:
+        """Start a new record of the lowest/highest TCP coordinates seen (per trial)."""
+        self.tcp_lo_m = np.full(3, np.inf)
+        self.tcp_hi_m = np.full(3, -np.inf)
+
+    def refresh(self) -> None:
+        """Read the arm state anew. Call it after anything else advanced the cell clock (a gripper move,
+        a sleep): the gate reuses a state read within one cycle, and on the twin's fast clock a whole
+        gripper stroke fits in that wall-clock window."""
+        self.safe_arm.read_state()
+
+    def tcp_pose(self) -> np.ndarray:
+        return np.array(self.safe_arm.cycle_state().tcp_pose_in_base, dtype=float)
+
+    def pose_at(self, timestamp_s: float) -> np.ndarray | None:
+        """The TCP pose at a frame's instant; None if the ring no longer reaches back that far."""
+        try:
+            at = self.ring.pose_at(timestamp_s)
+        except HardwareError:
+            return None
+        return self.tcp_pose() if at is None else at.tcp_pose_in_base
+
+    def stop_now(self) -> None:
+        """Stop the arm where it is (no braking stream): after a refused prediction."""
+        try:
+            self.safe_arm.stop()
+        except Exception:  # the reason we stop matters more than a failing stop call
+            log.exception("stopping the arm failed")
+
+
+@dataclass
+class ServoContext:
+    history: ArmWithHistory
+    camera: Camera
+    clock: Clock
+    box: ServoBox
+    max_frame_age_s: float
+    stale_timeout_s: float
+    cancel: threading.Event
+    on_prediction: Callable[[PredictionEvent], None] | None = None
+
+
+class StagePolicy(Protocol):
+    name: str
+
+    def command(self, estimate_in_base: np.ndarray, start_pose_in_base: np.ndarray) -> np.ndarray:
+        """The servo target for the current estimate of P0."""
+
+    def converged(
+        self, t_xyz_m: np.ndarray, q_wxyz: np.ndarray, frame_pose_in_base: np.ndarray
+    ) -> str | None:
+        """An end reason when this prediction (made at ``frame_pose_in_base``) completes the stage."""
+
+    def reached(self, tcp_pose_in_base: np.ndarray) -> str | None:
+        """An end reason when the TCP itself completes the stage (checked every cycle)."""
+
+
+def _stale_reason(frame: Frame | None, now_s: float, max_age_s: float) -> str | None:
+    if frame is None:
+        return "the camera has delivered no frame yet"
+    age = frame.age_s(now_s)
+    if age > max_age_s:
+        return f"the newest camera frame is {age * 1e3:.0f} ms old (camera.max_frame_age_s = {max_age_s} s)"
+    return None
+
+
+class VisualServo:
+    """Runs one stage: ``run()`` returns its record or raises :class:`StageFailure` (record attached)."""
+
+    def __init__(
+        self, ctx: ServoContext, policy: StagePolicy, model: StageModel, motion_cfg: MotionConfig,
+        timeout_s: float, fusion: bool,
+    ) -> None:  # fmt: skip
+        self.ctx, self.policy, self.model = ctx, policy, model
+        self.stream = ServoStream(ctx.history.safe_arm, motion_cfg)
+        self.estimator = TargetEstimator(fusion, model.noise)
+        self.timeout_s = timeout_s
+        self.record = StageRecord(policy.name, ok=False, end_reason="")
+        self.estimate: np.ndarray | None = None
+
+    def run(self) -> StageRecord:
+        ctx, record = self.ctx, self.record
+        start_s = ctx.clock.now()
+        ctx.history.refresh()
+        self.start_pose = ctx.history.safe_arm.stream_start_pose()
+        try:
+            end = self._loop(start_s)
+        except StageFailure as failure:
+            self._halt(failure.immediate_stop)
+            self._finish(start_s, ok=False, end_reason=failure.kind, message=failure.reason)
+            failure.record = record  # type: ignore[attr-defined]
+            raise
+        except AppError as exc:  # the arm, camera or model failed mid-stage: keep the stage's record
+            ctx.history.stop_now()
+            self._finish(start_s, ok=False, end_reason=error_kind(exc), message=str(exc))
+            failure = StageFailure(error_kind(exc), f"{self.policy.name}: {exc}", immediate_stop=True)
+            failure.record = record  # type: ignore[attr-defined]
+            raise failure from exc
+        except BaseException:
+            ctx.history.stop_now()
+            raise
+        self._halt(immediate=False)
+        return self._finish(start_s, ok=True, end_reason=end)
+
+    def _loop(self, start_s: float) -> str:
+        ctx, stale_since = self.ctx, None
+        # only frames captured after the stage began count (the last one may predate a brake)
+        first = ctx.camera.latest()
+        last_seq = None if first is None else first.seq
+        while True:
+            if ctx.cancel.is_set():
+                raise StageFailure("cancelled", f"{self.policy.name}: cancelled by the operator")
+            now = ctx.clock.now()
+            if now - start_s > self.timeout_s:
+                raise StageFailure(
+                    "timeout", f"{self.policy.name} did not finish within {self.timeout_s:.1f} s "
+                    f"({self.record.predictions} predictions): the object may be outside the trained region",
+                )  # fmt: skip
+            frame = ctx.camera.latest()
+            stale = _stale_reason(frame, now, ctx.max_frame_age_s)
+            if stale is not None:
+                stale_since = self._pause(stale, now if stale_since is None else stale_since, now)
+                continue
+            stale_since = None
+            if frame.seq != last_seq:
+                last_seq = frame.seq
+                end = self._use_frame(frame)
+                if end is not None:
+                    return end
+            end = self.policy.reached(ctx.history.tcp_pose())
+            if end is not None:
+                return end
+            self.stream.step()
+            self.record.cycles += 1
+
+    def _pause(self, why: str, since_s: float, now_s: float) -> float:
+        """Hold still while frames are stale; stop the trial when it lasts too long."""
+        if since_s == now_s:
+            log.warning("%s: %s; the servo pauses", self.policy.name, why)
+        if self.stream.active:
+            self.stream.stop()  # brake to rest and hold
+        if now_s - since_s > self.ctx.stale_timeout_s:
+            raise StageFailure(
+                "stale_frames", f"{why} for {now_s - since_s:.2f} s (controller.stale_timeout_s = "
+                f"{self.ctx.stale_timeout_s} s): check the camera connection and its frame rate",
+            )  # fmt: skip
+        self.ctx.clock.sleep(self.ctx.history.safe_arm.period_s)
+        self.ctx.history.refresh()
+        return since_s
+
+    def _use_frame(self, frame: Frame) -> str | None:
+        ctx, record = self.ctx, self.record
+        correction = self.model.predict(frame.image)
+        t, q = np.asarray(correction.t_xyz_m, dtype=float), np.asarray(correction.q_wxyz, dtype=float)
+        record.predictions += 1
+        record.last_t_xyz_m, record.last_q_wxyz = t.tolist(), q.tolist()
+        reason = check_correction(t, q, self.model.label_range)
+        if reason is not None:
+            raise StageFailure("bad_prediction", f"{self.policy.name}: {reason}", immediate_stop=True)
+        pose = ctx.history.pose_at(frame.timestamp_s)
+        if pose is None:
+            log.debug("frame %d is older than the state ring: skipped", frame.seq)
+            return None
+        measured = apply_relative(pose, correction_matrix(t, q))
+        self.estimate = self.estimator.update(measured)
+        target = self.policy.command(self.estimate, self.start_pose)
+        outside = ctx.box.why_outside(target)
+        if outside is not None:
+            raise StageFailure("outside_box", f"{self.policy.name}: {outside}", immediate_stop=True)
+        self.stream.set_target(target)
+        record.final_target_in_base = target.tolist()
+        if ctx.on_prediction is not None:
+            latency = float(getattr(correction, "latency_s", 0.0))
+            ctx.on_prediction(
+                PredictionEvent(
+                    self.policy.name, frame.seq, frame.timestamp_s, t, q, measured, target, latency
+                )
+            )
+        return self.policy.converged(t, q, pose)
+
+    def _halt(self, immediate: bool) -> None:
+        if immediate or not self.stream.active:
+            self.ctx.history.stop_now()
+            return
+        try:
+            self.stream.stop()
+        except Exception:
+            self.ctx.history.stop_now()
+            raise
+
+    def _finish(self, start_s: float, ok: bool, end_reason: str, message: str = "") -> StageRecord:
+        r = self.record
+        r.ok, r.end_reason, r.message = ok, end_reason, message
+        r.duration_s = self.ctx.clock.now() - start_s
+        r.final_tcp_pose_in_base = self.ctx.history.tcp_pose().tolist()
+        if self.estimate is not None:
+            r.extra["estimate_in_base"] = self.estimate.tolist()
+            r.extra["estimate_std"] = self.estimator.std().tolist()
+        r.extra["fusion"] = self.estimator.fusion
+        return r

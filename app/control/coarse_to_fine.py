@@ -1,0 +1,212 @@
+"""Coarse-to-fine grasping: coarse approach -> planar refinement -> grasp -> verify -> release.
+
+    controller = CoarseToFine(cell, profile, p0, coarse_model, refine_model)
+    result = controller.run()          # from where the arm is (a trial's start pose, above P0)
+
+- Coarse approach (cone model): closed loop on the camera, each new frame moves the streaming servo's
+  target (:mod:`app.control.c2f_servo`, :class:`~app.control.c2f_stages.CoarsePolicy`).
+- Planar refinement (planar / planar-rot model) at P0's height (never below the safety height).
+- Grasp (:mod:`app.control.c2f_grasp`): descend ``p0.grasp_depth_m`` below the refined pose, close with
+  the profile's force, lift, verify (:mod:`app.control.c2f_verify`), then put the object back and rise.
+
+Every prediction is sanity-checked before it moves the arm; a failure ends the run with a kind and a
+reason in the result (never an exception for a failed grasp). ``cancel_event`` is checked every cycle;
+the arm is stopped in ``finally``. ``on_stage(name, record_or_None)`` fires at each stage start (None)
+and end; ``on_prediction(PredictionEvent)`` fires for every frame used. The TUI runs this in a worker.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.control.c2f_checks import ServoBox
+from app.control.c2f_grasp import GraspStage
+from app.control.c2f_models import (
+    PredictionEvent,
+    StageFailure,
+    StageModel,
+    StageRecord,
+    inference_threads,
+)
+from app.control.c2f_servo import ArmWithHistory, ServoContext, VisualServo
+from app.control.c2f_stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
+from app.control.c2f_verify import Confirm, GraspVerifier, Verdict, build_verifier
+from app.control.p0_store import P0
+
+log = logging.getLogger(__name__)
+
+StageCallback = Callable[[str, StageRecord | None], None]
+
+
+@dataclass
+class C2FResult:
+    outcome: str  # "success", "failure" or "cancelled"
+    failure_kind: str | None
+    failure_reason: str | None
+    stages: list[StageRecord] = field(default_factory=list)
+    verdict: Verdict | None = None
+    pregrasp_pose_in_base: list[float] = field(default_factory=list)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+    def stage(self, name: str) -> StageRecord | None:
+        return next((s for s in self.stages if s.name == name), None)
+
+    def to_dict(self) -> dict[str, Any]:
+        verdict = None
+        if self.verdict is not None:
+            v = self.verdict
+            verdict = {"success": v.success, "reason": v.reason, "verifier": v.verifier, **v.details}
+        return {
+            "outcome": self.outcome,
+            "failure_kind": self.failure_kind,
+            "failure_reason": self.failure_reason,
+            "stages": [s.to_dict() for s in self.stages],
+            "verdict": verdict,
+            "pregrasp_pose_in_base": self.pregrasp_pose_in_base,
+        }
+
+
+def ring_capacity(profile: Any) -> int:
+    """Enough arm states to reach back past the oldest frame the loop accepts."""
+    return max(200, math.ceil(2.0 * profile.camera.max_frame_age_s / profile.motion.period_s) + 50)
+
+
+class CoarseToFine:
+    """One grasp attempt on a cell (twin or real, the device contracts only)."""
+
+    def __init__(
+        self, cell: Any, profile: Any, p0: P0, coarse: StageModel, refine: StageModel | None = None, *,
+        history: ArmWithHistory | None = None, fusion: bool | None = None, twin: Any | None = None,
+        verifier: GraspVerifier | None = None, confirm: Confirm | None = None,
+        cancel_event: threading.Event | None = None, on_stage: StageCallback | None = None,
+        on_prediction: Callable[[PredictionEvent], None] | None = None,
+    ) -> None:  # fmt: skip
+        self.cell, self.profile, self.p0 = cell, profile, p0
+        self.cfg = profile.controller
+        self.coarse, self.refine = coarse, refine
+        self.history = history or ArmWithHistory(cell.arm, profile.safety, ring_capacity(profile))
+        self.fusion = self.cfg.fusion if fusion is None else bool(fusion)
+        self.cancel = cancel_event or threading.Event()
+        self.on_stage = on_stage
+        self.box = ServoBox.around_p0(p0.pose, self.cfg, profile.safety)
+        self.ctx = ServoContext(
+            self.history, cell.camera, cell.clock, self.box, profile.camera.max_frame_age_s,
+            self.cfg.stale_timeout_s, self.cancel, on_prediction,
+        )  # fmt: skip
+        truth = twin if twin is not None else cell  # the twin's ground truth, when there is one
+        verifier = verifier or build_verifier(
+            self.cfg.verifier, truth, self.history.tcp_pose, self.cfg, profile.trials.object_width_mm
+        )
+        self.grasp_stage = GraspStage(
+            self.history, cell.gripper, cell.clock, profile, self.cancel, verifier, confirm
+        )
+        self.height_m = max(self.cfg.safety_height_m, float(p0.pose[2]))
+        if p0.pose[2] < self.cfg.safety_height_m:
+            log.warning(
+                "P0 (z = %.3f m) lies below controller.safety_height_m = %.3f m: the refinement runs at the "
+                "safety height, off the planar model's training height", p0.pose[2], self.cfg.safety_height_m,
+            )  # fmt: skip
+
+    def run(self) -> C2FResult:
+        """Coarse -> refine -> grasp -> release from the current arm pose; the arm ends at rest."""
+        with inference_threads(self.cfg.inference_threads):
+            return self._run()
+
+    def _run(self) -> C2FResult:
+        result = C2FResult("failure", None, None)
+        grasping = False
+        try:
+            pregrasp = self._visual_stages(result)
+            result.pregrasp_pose_in_base = pregrasp.tolist()
+            grasping = True
+            record, verdict = self._run_stage(
+                "grasp", lambda: self.grasp_stage.grasp(pregrasp, self.p0.grasp_depth_m)
+            )
+            result.stages.append(record)
+            result.verdict = verdict
+            result.stages.append(
+                self._run_stage("release", lambda: self.grasp_stage.release(
+                    pregrasp, self.p0.grasp_depth_m, verdict.success, self.p0.gripper_open_mm))
+            )  # fmt: skip
+            if verdict.success:
+                result.outcome = "success"
+            else:
+                result.failure_kind, result.failure_reason = "not_held", verdict.reason
+        except StageFailure as failure:
+            self._fail(result, failure, grasping)
+        finally:
+            self.history.stop_now()
+        log.info(
+            "grasp attempt: %s%s",
+            result.outcome,
+            f" ({result.failure_reason})" if result.failure_reason else "",
+        )
+        return result
+
+    def _run_stage(self, name: str, body: Callable[[], Any]) -> Any:
+        if self.on_stage is not None:
+            self.on_stage(name, None)
+        out = body()
+        if self.on_stage is not None:
+            self.on_stage(name, out[0] if isinstance(out, tuple) else out)
+        return out
+
+    def _visual_stages(self, result: C2FResult) -> np.ndarray:
+        """Coarse approach, then refinement; returns the pre-grasp pose to descend from."""
+        period = self.history.safe_arm.period_s
+        coarse_cfg = stage_motion_cfg(
+            self.profile, period, self.cfg.coarse_speed_mps, self.cfg.rot_speed_radps
+        )
+        policy = CoarsePolicy(self.cfg, self.coarse.with_yaw)
+        servo = VisualServo(self.ctx, policy, self.coarse, coarse_cfg, self.cfg.coarse_timeout_s, self.fusion)
+        result.stages.append(self._run_stage("coarse", servo.run))
+        pregrasp = self._pregrasp_from(servo, result.stages[-1])
+        if self.refine is None:
+            return pregrasp
+        refine_cfg = stage_motion_cfg(
+            self.profile, period, self.cfg.refine_speed_mps, self.cfg.rot_speed_radps
+        )
+        policy = RefinePolicy(self.cfg, self.height_m, self.refine.with_yaw)
+        servo = VisualServo(self.ctx, policy, self.refine, refine_cfg, self.cfg.refine_timeout_s, self.fusion)
+        try:
+            result.stages.append(self._run_stage("refine", servo.run))
+        except StageFailure as failure:
+            if failure.kind != "timeout" or self.cfg.refine_on_limit != "grasp" or servo.estimate is None:
+                raise
+            log.warning("refinement limit reached; grasping anyway (controller.refine_on_limit = 'grasp')")
+            result.stages.append(failure.record)  # type: ignore[attr-defined]
+        return self._pregrasp_from(servo, result.stages[-1])
+
+    def _pregrasp_from(self, servo: VisualServo, record: StageRecord) -> np.ndarray:
+        """The estimate of P0 at the stage's end, at the refinement height, tool orientation kept."""
+        estimate = servo.estimate if servo.estimate is not None else self.history.tcp_pose()
+        position = np.array([estimate[0], estimate[1], self.height_m])
+        pose = oriented_target(position, estimate, servo.start_pose, servo.model.with_yaw)
+        record.extra["pregrasp_pose_in_base"] = pose.tolist()
+        return pose
+
+    def _fail(self, result: C2FResult, failure: StageFailure, grasping: bool) -> None:
+        record = getattr(failure, "record", None)
+        if record is not None and record not in result.stages:
+            result.stages.append(record)
+        result.outcome = "cancelled" if failure.kind == "cancelled" else "failure"
+        result.failure_kind, result.failure_reason = failure.kind, failure.reason
+        if self.on_stage is not None and record is not None:
+            self.on_stage(record.name, record)
+        if grasping and failure.kind != "cancelled" and result.pregrasp_pose_in_base:
+            # open and rise, so the next attempt starts clear of the object
+            pregrasp = np.array(result.pregrasp_pose_in_base)
+            self.history.stop_now()
+            result.stages.append(
+                self.grasp_stage.release(pregrasp, self.p0.grasp_depth_m, False, self.p0.gripper_open_mm)
+            )

@@ -1,0 +1,237 @@
+"""The trial log: one JSON line per finished trial, written so that a crash never corrupts a line.
+
+The file is opened with ``O_APPEND``; each record is serialised first and written with a single
+``os.write`` of the whole line, then fsynced. A kill can at most leave the line in progress incomplete:
+every line before it is complete and parseable, and :func:`read_trial_log` skips a torn last line.
+Several batches may share one log; each line carries its batch id.
+
+The batch summary (success rate with its Wilson 95 % interval, per-stage errors) is computed from the
+records, so the summary printed by ``trials --json`` and one recomputed from the log always agree.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.errors import DatasetError
+
+log = logging.getLogger(__name__)
+
+TRIAL_RECORD_FORMAT = "c2f-trial/1"
+Z_95 = 1.959963984540054  # two-sided 95 % normal quantile
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def _clean(value: Any) -> Any:
+    """NaN and infinity are not JSON: they become null (a missing number, never a wrong one)."""
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    return value
+
+
+def encode_record(record: dict[str, Any]) -> bytes:
+    line = json.dumps(_clean(record), default=_json_default, separators=(",", ":"), allow_nan=False)
+    if "\n" in line:  # json.dumps escapes newlines inside strings; this guards the one-line contract
+        raise ValueError("a trial record must serialise to one line")
+    return (line + "\n").encode()
+
+
+class TrialLog:
+    """Append-only JSON-lines log; ``append`` returns once the line is on disk."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self._ensure_line_start()
+
+    def _ensure_line_start(self) -> None:
+        # A torn line from a killed run would glue onto our first record: start on a fresh line.
+        size = self.path.stat().st_size
+        if size == 0:
+            return
+        with open(self.path, "rb") as fh:
+            fh.seek(size - 1)
+            if fh.read(1) != b"\n":
+                log.warning(
+                    "%s ends in an incomplete line (an interrupted run); it is left as it is", self.path
+                )
+                os.write(self._fd, b"\n")
+
+    def append(self, record: dict[str, Any]) -> None:
+        if self._fd is None:
+            raise DatasetError(f"trial log {self.path} is closed: open it again to append")
+        data = encode_record(record)
+        written = os.write(self._fd, data)  # one write: a crash tears at most this line
+        if written != len(data):
+            raise DatasetError(
+                f"short write to {self.path} ({written} of {len(data)} bytes): the disk may be full"
+            )
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> TrialLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_trial_log(path: str | os.PathLike, batch_id: str | None = None) -> list[dict[str, Any]]:
+    """Every complete record (optionally of one batch); a torn or blank line is skipped with a warning."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"trial log {path} does not exist: run `python -m app trials` first")
+    records = []
+    for number, raw in enumerate(path.read_bytes().split(b"\n"), start=1):
+        if not raw.strip():
+            continue
+        try:
+            record = json.loads(raw)
+        except ValueError:
+            log.warning("%s line %d is incomplete (an interrupted write); skipped", path, number)
+            continue
+        if batch_id is None or record.get("batch_id") == batch_id:
+            records.append(record)
+    return records
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion; (0, 1) when there are no trials."""
+    if trials <= 0:
+        return 0.0, 1.0
+    if not 0 <= successes <= trials:
+        raise ValueError(f"successes {successes} must lie within 0..{trials}")
+    p = successes / trials
+    z2 = z * z
+    centre = (p + z2 / (2 * trials)) / (1 + z2 / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials * trials)) / (1 + z2 / trials)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)  # exact ends, not rounding residue
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return lo, hi
+
+
+def _stats_mm(values_m: Iterable[float | None]) -> dict[str, float | None]:
+    v = np.array([x for x in values_m if x is not None and math.isfinite(x)], dtype=float) * 1e3
+    if v.size == 0:
+        return {"n": 0, "mean_mm": None, "median_mm": None}
+    return {"n": int(v.size), "mean_mm": float(v.mean()), "median_mm": float(np.median(v))}
+
+
+def _stage_error(record: dict[str, Any], stage: str) -> float | None:
+    for s in record.get("stages", []):
+        if s.get("name") == stage:
+            return s.get("planar_error_m")
+    return None
+
+
+def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate, Wilson 95 % interval, failure reasons and per-stage planar errors (mm).
+
+    A cancelled trial (the operator stopped it) is no attempt: it is counted apart, not as a failure.
+    """
+    cancelled = sum(1 for r in records if r.get("outcome") == "cancelled")
+    records = [r for r in records if r.get("outcome") != "cancelled"]
+    n = len(records)
+    successes = sum(1 for r in records if r.get("outcome") == "success")
+    lo, hi = wilson_interval(successes, n)
+    reasons: dict[str, int] = {}
+    for r in records:
+        if r.get("outcome") != "success":
+            key = r.get("failure_kind") or "unknown"
+            reasons[key] = reasons.get(key, 0) + 1
+    return {
+        "trials": n,
+        "successes": successes,
+        "success_rate": successes / n if n else None,
+        "ci95": [lo, hi],
+        "failures": reasons,
+        "cancelled": cancelled,
+        "planar_error_after_coarse": _stats_mm(_stage_error(r, "coarse") for r in records),
+        "planar_error_after_refine": _stats_mm(_stage_error(r, "refine") for r in records),
+    }
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def summary_markdown(summary: dict[str, Any], title: str = "") -> str:
+    """A markdown table of one batch summary."""
+    lo, hi = summary["ci95"]
+    rate = summary["success_rate"]
+    rows = [
+        ("trials", summary["trials"]),
+        ("successes", summary["successes"]),
+        ("success rate", "-" if rate is None else f"{rate:.3f} (95 % CI {lo:.3f} - {hi:.3f}, Wilson)"),
+    ]
+    for stage in ("coarse", "refine"):
+        s = summary[f"planar_error_after_{stage}"]
+        rows.append(
+            (
+                f"planar error after {stage} (mm)",
+                f"mean {_fmt(s['mean_mm'])}, median {_fmt(s['median_mm'])} (n={s['n']})",
+            )
+        )
+    for kind, count in sorted(summary["failures"].items()):
+        rows.append((f"failures: {kind}", count))
+    lines = [f"## {title}", ""] if title else []
+    lines += ["| quantity | value |", "|---|---|", *(f"| {k} | {v} |" for k, v in rows)]
+    return "\n".join(lines) + "\n"
+
+
+def _error_mm(stages: dict[str, dict[str, Any]], stage: str) -> str:
+    value = stages.get(stage, {}).get("planar_error_m")
+    return "" if value is None else f"{value * 1e3:.3f}"
+
+
+def records_csv(records: Sequence[dict[str, Any]]) -> str:
+    """One CSV row per trial: the columns a spreadsheet needs to redo the summary."""
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(
+        ["trial_id", "batch_id", "outcome", "failure_kind", "failure_reason", "duration_s",
+         "coarse_planar_error_mm", "refine_planar_error_mm", "coarse_frames", "refine_frames"]
+    )  # fmt: skip
+    for r in records:
+        stages = {s.get("name"): s for s in r.get("stages", [])}
+        writer.writerow([
+            r.get("trial_id"), r.get("batch_id"), r.get("outcome"), r.get("failure_kind") or "",
+            r.get("failure_reason") or "", _fmt(r.get("duration_s"), 3),
+            _error_mm(stages, "coarse"), _error_mm(stages, "refine"),
+            stages.get("coarse", {}).get("predictions", ""), stages.get("refine", {}).get("predictions", ""),
+        ])  # fmt: skip
+    return out.getvalue()

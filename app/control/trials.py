@@ -1,0 +1,251 @@
+"""Grasp trials, the paper's protocol: a batch of coarse-to-fine attempts, one log line per trial.
+
+Each trial: open the gripper, move to a start pose ``trials.start_height_m`` above P0 with a random
+offset (+- ``trials.start_offset_m`` in x and y); on the twin place the object anew (+-
+``trials.object_offset_m`` from its taught place, and a yaw within +- ``yaw_range_deg``); then coarse ->
+refine -> grasp -> release (:class:`~app.control.coarse_to_fine.CoarseToFine`) -> return to the start
+pose. The record (:mod:`app.control.trial_log`) is on disk before the next trial begins. Trial ``i`` of
+a batch draws its randomness from ``(seed, i)`` alone, so any trial can be re-run by itself.
+
+On the twin the planar error of each stage is measured against the true P0 of the placed object (P0
+moved with the object); on the real cell it is unknown (null).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.control.c2f_checks import ServoBox
+from app.control.c2f_models import PredictionEvent, StageModel, StageRecord
+from app.control.c2f_scene import TwinScene, stage_errors
+from app.control.c2f_servo import ArmWithHistory
+from app.control.c2f_stages import stage_motion_cfg
+from app.control.c2f_verify import Confirm
+from app.control.coarse_to_fine import C2FResult, CoarseToFine, ring_capacity
+from app.control.motion import CartesianMotion
+from app.control.p0_store import P0
+from app.control.trajectories import offset_to_pose
+from app.control.trial_log import TRIAL_RECORD_FORMAT, TrialLog, summarise
+from app.errors import AppError
+
+log = logging.getLogger(__name__)
+
+PLACE_SETTLE_S = 0.1  # after placing the object, let it come to rest
+
+
+@dataclass
+class TrialOptions:
+    n: int
+    seed: int = 0
+    yaw_range_deg: float = 0.0
+    fusion: bool = False
+    refine: bool = True
+    batch_id: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.batch_id:
+            self.batch_id = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+
+
+@dataclass(frozen=True)
+class TrialProgress:
+    index: int  # 0-based, the trial just finished
+    n: int
+    outcome: str
+    failure_kind: str | None
+    successes: int
+    planar_error_m: dict[str, float | None]
+
+
+@dataclass
+class BatchResult:
+    batch_id: str
+    records: list[dict[str, Any]] = field(default_factory=list)
+    cancelled: bool = False
+
+    def summary(self) -> dict[str, Any]:
+        return {"batch_id": self.batch_id, **summarise(self.records)}
+
+
+class TrialRunner:
+    """Runs trials on one cell; the CLI and the TUI both drive it."""
+
+    def __init__(
+        self, cell: Any, profile: Any, p0: P0, coarse: StageModel, refine: StageModel | None,
+        trial_log: TrialLog | None, *, confirm: Confirm | None = None,
+        cancel_event: threading.Event | None = None,
+        on_stage: Callable[[str, StageRecord | None], None] | None = None,
+        on_prediction: Callable[[PredictionEvent], None] | None = None, twin: Any | None = None,
+    ) -> None:  # fmt: skip
+        self.cell, self.profile, self.p0 = cell, profile, p0
+        self.twin = twin if twin is not None else cell  # ground truth and object placement, on the twin
+        self.coarse, self.refine = coarse, refine
+        self.log = trial_log
+        self.confirm, self.on_stage, self.on_prediction = confirm, on_stage, on_prediction
+        self.cancel = cancel_event or threading.Event()
+        self.history = ArmWithHistory(cell.arm, profile.safety, ring_capacity(profile))
+        t = profile.trials
+        period = cell.arm.period_s
+        transit_cfg = stage_motion_cfg(
+            profile, period, t.transit_speed_mps, profile.controller.rot_speed_radps
+        )
+        self.transit = CartesianMotion(self.history.safe_arm, transit_cfg, cancel_event=self.cancel)
+        self.scene = TwinScene.of(self.twin, p0, profile)
+
+    def run(
+        self, options: TrialOptions, progress_cb: Callable[[TrialProgress], None] | None = None
+    ) -> BatchResult:
+        batch = BatchResult(options.batch_id)
+        for index in range(options.n):
+            if self.cancel.is_set():
+                batch.cancelled = True
+                break
+            record = self.run_one(index, options)
+            batch.records.append(record)
+            if record["outcome"] == "cancelled":
+                batch.cancelled = True
+            if progress_cb is not None:
+                progress_cb(self._progress(index, options.n, batch.records))
+            if record.get("abort_batch"):
+                raise AppError(f"trial {record['trial_id']} stopped the batch: {record['failure_reason']}")
+        return batch
+
+    def run_one(self, index: int, options: TrialOptions) -> dict[str, Any]:
+        """One trial, logged before it returns (a failure is a record, not an exception)."""
+        rng = np.random.default_rng([options.seed, index])
+        t = self.profile.trials
+        start_offset = rng.uniform(-t.start_offset_m, t.start_offset_m, size=2)
+        start_pose = offset_to_pose(self.p0.pose, [*start_offset, t.start_height_m, 0.0])
+        wall_start, cell_start = time.monotonic(), self.cell.clock.now()
+        started_utc = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
+        self._open_gripper()
+        self.move_to(start_pose)
+        placement = None
+        if self.scene is not None:
+            placement = self.scene.place(rng, t.object_offset_m, options.yaw_range_deg)
+            self.cell.clock.sleep(PLACE_SETTLE_S)
+            self.history.refresh()
+        self.history.reset_excursion()
+        result, error = self._attempt(options)
+        returned = self._return(start_pose, result)
+        record = self._record(index, options, start_pose, start_offset, placement, result, error)
+        record["started_utc"] = started_utc
+        record["return_ok"] = returned
+        record["duration_s"] = self.cell.clock.now() - cell_start
+        record["wall_s"] = time.monotonic() - wall_start
+        if self.log is not None:  # None: a runner used only for its moves
+            self.log.append(record)
+        log.info(
+            "trial %d/%d: %s%s", index + 1, options.n, record["outcome"],
+            f" ({record['failure_kind']}: {record['failure_reason']})" if record["failure_kind"] else "",
+        )  # fmt: skip
+        return record
+
+    def _attempt(self, options: TrialOptions) -> tuple[C2FResult, AppError | None]:
+        controller = CoarseToFine(
+            self.cell, self.profile, self.p0, self.coarse, self.refine if options.refine else None,
+            history=self.history, fusion=options.fusion, twin=self.twin, confirm=self.confirm,
+            cancel_event=self.cancel,
+            on_stage=self.on_stage, on_prediction=self.on_prediction,
+        )  # fmt: skip
+        try:
+            return controller.run(), None
+        except AppError as exc:  # the arm or the motion core failed, not the grasp: the arm is stopped
+            log.error("trial error: %s", exc)
+            kind = type(exc).__name__
+            return C2FResult("failure", kind, str(exc)), exc
+
+    def _return(self, start_pose: np.ndarray, result: C2FResult) -> bool:
+        if result.outcome == "cancelled" or self.cancel.is_set():
+            return False
+        try:
+            self._open_gripper()
+            self.move_to(start_pose)
+            return True
+        except AppError as exc:
+            log.error("return to the start pose failed: %s", exc)
+            result.failure_reason = (result.failure_reason or "") + f" [return failed: {exc}]"
+            return False
+
+    def move_to(self, pose: np.ndarray) -> None:
+        """A transit move (trial start, return); from low down it rises first, so it never drags
+        through the object after a failed grasp."""
+        self.history.refresh()
+        here = self.history.tcp_pose()
+        if here[2] < pose[2] - 1e-3:
+            up = here.copy()
+            up[2] = pose[2]
+            self.transit.move_to(up)
+        self.transit.move_to(pose)
+
+    def _open_gripper(self) -> None:
+        g = self.cell.gripper
+        g.move(
+            min(self.p0.gripper_open_mm, g.max_width_mm),
+            min(self.profile.gripper.grip_force_n, g.max_force_n),
+        )
+
+    def _record(
+        self, index: int, options: TrialOptions, start_pose: np.ndarray, start_offset: np.ndarray,
+        placement: dict[str, Any] | None, result: C2FResult, error: AppError | None,
+    ) -> dict[str, Any]:  # fmt: skip
+        true_p0 = None if placement is None else np.array(placement["true_p0_pose_in_base"])
+        body = result.to_dict()
+        for stage in body["stages"]:
+            stage.update(stage_errors(stage, true_p0))
+        arm_ok = self.cell.arm.read_state().motion_allowed
+        return {
+            "format": TRIAL_RECORD_FORMAT,
+            "batch_id": options.batch_id,
+            "trial_id": f"{options.batch_id}-{index:04d}",
+            "index": index,
+            "n": options.n,
+            "time_utc": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
+            "cell_kind": "sim" if self.scene is not None else getattr(self.cell, "kind", "real"),
+            "profile": {
+                "name": self.profile.name,
+                "hash": self.profile.source_hash,
+                "path": self.profile.source_path,
+            },
+            "object": self.p0.object_name,
+            "p0": {
+                "pose_in_base": list(self.p0.pose_in_base),
+                "taught_at": self.p0.taught_at,
+                "grasp_depth_m": self.p0.grasp_depth_m,
+            },
+            "models": {
+                "coarse": self.coarse.info(),
+                "refine": self.refine.info() if options.refine and self.refine else None,
+            },
+            "fusion": options.fusion,
+            "refine_enabled": options.refine and self.refine is not None,
+            "seed": options.seed,
+            "trial_seed": [options.seed, index],
+            "yaw_range_deg": options.yaw_range_deg,
+            "start_pose_in_base": start_pose.tolist(),
+            "start_offset_m": start_offset.tolist(),
+            "placement": placement,
+            **body,
+            "tcp_range_m": {"lo": self.history.tcp_lo_m.tolist(), "hi": self.history.tcp_hi_m.tolist()},
+            "servo_box_m": ServoBox.around_p0(
+                self.p0.pose, self.profile.controller, self.profile.safety
+            ).to_dict(),
+            "abort_batch": not arm_ok,  # a protective stop, a lost connection: no further trial can run
+        }
+
+    @staticmethod
+    def _progress(index: int, n: int, records: list[dict[str, Any]]) -> TrialProgress:
+        last = records[-1]
+        errors = {
+            s["name"]: s.get("planar_error_m") for s in last["stages"] if s["name"] in ("coarse", "refine")
+        }
+        successes = sum(1 for r in records if r["outcome"] == "success")
+        return TrialProgress(index, n, last["outcome"], last["failure_kind"], successes, errors)

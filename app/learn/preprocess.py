@@ -1,0 +1,143 @@
+"""The ONE place that turns images into network input and network output into labels.
+
+Training, evaluation and inference all call these functions, so they can never drift apart:
+raw camera frame --``app.dataset.imageproc.to_storage``--> storage image (160x120 uint8 RGB)
+--area resize to S x S (aspect squashed, nothing cropped)--> float [0, 1]
+--per-channel (x - mean) / std with statistics of the training set--> network tensor.
+Translations are learned as ``(t - t_mean_m) / t_scale_m`` with one isotropic scale (the RMS spread of
+the training labels), so the network's error geometry stays Euclidean.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from app.dataset.imageproc import STORAGE_SIZE, to_storage
+from app.errors import ModelError
+from app.learn.rotations import decode_rotation
+
+_CHUNK = 256  # images resized per step: bounds the float32 working memory
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """Input and label statistics of the training set; saved with the model."""
+
+    input_size_px: int
+    storage_size_px: tuple[int, int]  # (width, height) of the stored images
+    image_mean: tuple[float, float, float]  # per RGB channel, on the 0-1 scale
+    image_std: tuple[float, float, float]
+    t_mean_m: tuple[float, float, float]
+    t_scale_m: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "input_size_px": self.input_size_px,
+            "storage_size_px": list(self.storage_size_px),
+            "image_mean": list(self.image_mean),
+            "image_std": list(self.image_std),
+            "t_mean_m": list(self.t_mean_m),
+            "t_scale_m": self.t_scale_m,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Normalisation:
+        return cls(
+            input_size_px=int(data["input_size_px"]),
+            storage_size_px=(int(data["storage_size_px"][0]), int(data["storage_size_px"][1])),
+            image_mean=tuple(float(v) for v in data["image_mean"]),
+            image_std=tuple(float(v) for v in data["image_std"]),
+            t_mean_m=tuple(float(v) for v in data["t_mean_m"]),
+            t_scale_m=float(data["t_scale_m"]),
+        )
+
+
+def resize_images(images_rgb: np.ndarray, input_size_px: int) -> torch.Tensor:
+    """(N, H, W, 3) uint8 -> (N, 3, S, S) float32 in [0, 1], area-averaged (the same for N = 1)."""
+    images = np.asarray(images_rgb)
+    if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
+        raise ModelError(f"images must be (N, H, W, 3) uint8 RGB, got {images.shape} {images.dtype}")
+    out = torch.empty((len(images), 3, input_size_px, input_size_px), dtype=torch.float32)
+    for start in range(0, len(images), _CHUNK):
+        chunk = torch.from_numpy(np.ascontiguousarray(images[start : start + _CHUNK]))
+        chunk = chunk.permute(0, 3, 1, 2).to(torch.float32).div_(255.0)
+        out[start : start + len(chunk)] = F.interpolate(chunk, size=(input_size_px,) * 2, mode="area")
+    return out
+
+
+def compute_normalisation(
+    resized: torch.Tensor, t_xyz_m: np.ndarray, storage_size_px: tuple[int, int]
+) -> Normalisation:
+    """Statistics of the *training* split (never the validation split)."""
+    mean = resized.mean(dim=(0, 2, 3)).double()
+    std = resized.std(dim=(0, 2, 3)).double().clamp_min(1e-3)  # a flat channel must not divide by 0
+    t = np.asarray(t_xyz_m, dtype=np.float64)
+    t_mean = t.mean(axis=0)
+    t_scale = float(np.sqrt(np.mean(np.sum((t - t_mean) ** 2, axis=1)) / 3.0))
+    return Normalisation(
+        input_size_px=int(resized.shape[-1]),
+        storage_size_px=(int(storage_size_px[0]), int(storage_size_px[1])),
+        image_mean=tuple(float(v) for v in mean),
+        image_std=tuple(float(v) for v in std),
+        t_mean_m=tuple(float(v) for v in t_mean),
+        t_scale_m=max(t_scale, 1e-4),  # a constant-label set still gets a usable scale
+    )
+
+
+def normalise_inplace(resized: torch.Tensor, norm: Normalisation) -> torch.Tensor:
+    mean = torch.tensor(norm.image_mean, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
+    std = torch.tensor(norm.image_std, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
+    return resized.sub_(mean).div_(std)
+
+
+def images_to_input(images_rgb: np.ndarray, norm: Normalisation) -> torch.Tensor:
+    """Stored (storage-size) images -> normalised network tensor (N, 3, S, S)."""
+    images = np.asarray(images_rgb)
+    width, height = norm.storage_size_px
+    if images.ndim == 4 and images.shape[1:3] != (height, width):
+        raise ModelError(
+            f"images are {images.shape[2]}x{images.shape[1]} but the model was trained on "
+            f"{width}x{height} storage images; pass stored images or use frame_to_input for camera frames"
+        )
+    return normalise_inplace(resize_images(images, norm.input_size_px), norm)
+
+
+def frame_to_input(frame_rgb: np.ndarray, norm: Normalisation) -> torch.Tensor:
+    """A raw camera frame (H, W, 3) uint8 -> (1, 3, S, S): to_storage first, exactly as the writer does."""
+    stored = to_storage(frame_rgb, size=tuple(norm.storage_size_px))
+    return images_to_input(stored[None], norm)
+
+
+def translation_to_target(t_xyz_m: np.ndarray, norm: Normalisation) -> np.ndarray:
+    return (np.asarray(t_xyz_m, dtype=np.float64) - np.array(norm.t_mean_m)) / norm.t_scale_m
+
+
+def translation_from_output(t_norm: np.ndarray, norm: Normalisation) -> np.ndarray:
+    return np.asarray(t_norm, dtype=np.float64) * norm.t_scale_m + np.array(norm.t_mean_m)
+
+
+__all__ = [
+    "STORAGE_SIZE",
+    "Normalisation",
+    "compute_normalisation",
+    "frame_to_input",
+    "images_to_input",
+    "outputs_to_pose",
+    "resize_images",
+    "translation_from_output",
+    "translation_to_target",
+]
+
+
+def outputs_to_pose(
+    t_norm: torch.Tensor, rotation_head: torch.Tensor, representation: str, norm: Normalisation
+) -> tuple[np.ndarray, np.ndarray]:
+    """Network outputs -> (t_xyz_m (N, 3), q_wxyz (N, 4) canonical unit): training and inference share it."""
+    t_m = translation_from_output(t_norm.detach().to("cpu", torch.float64).numpy(), norm)
+    q = decode_rotation(rotation_head.detach().to("cpu", torch.float64).numpy(), representation)
+    return t_m, q

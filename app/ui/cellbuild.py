@@ -1,0 +1,170 @@
+"""Build the session's cell from a profile, one device at a time, so the header can show each link.
+
+Both cells come from :mod:`app.cell_factory`, as for the CLI. The twin runs on the real-time clock (the
+arm moves at wall-clock pace in front of the operator) and renders at the size collection stores
+(``app.control.collect_run.render_size_px``); its camera is read through a
+:class:`~app.ui.frame_relay.FrameRelay`, so no control loop renders. The real cell connects arm, gripper
+and camera separately (``connect_device``): a device that does not answer becomes an ``Offline*``
+stand-in whose every use raises HardwareError with the connect error, so the rest of the cell stays
+usable and the operator sees which link is down. Every arm is wrapped in the operator's stop latch
+(:class:`app.ui.gate.HaltableArm`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.cell_factory import MonotonicClock, connect_device, device_address, open_cell
+from app.control.collect_run import render_size_px
+from app.errors import AppError, HardwareError
+from app.hw.contracts import ArmState, Cell, Frame, GripperState
+from app.ui.frame_relay import FrameRelay
+from app.ui.gate import HaltableArm
+
+log = logging.getLogger(__name__)
+
+DEVICES = ("arm", "gripper", "camera")
+
+
+@dataclass
+class DeviceLink:
+    state: str = "connecting"  # connecting, connected, offline, closed
+    detail: str = ""
+
+
+@dataclass
+class SessionCell:
+    cell: Cell  # the contract view; cell.arm is the HaltableArm
+    gate: HaltableArm
+    twin: Any = None  # the TwinCell on a sim profile (object pose, teleports), else None
+    links: dict[str, DeviceLink] = field(default_factory=dict)
+
+    def close(self) -> None:
+        """Camera, gripper, then the arm; a failing close does not keep the others open."""
+        for name in ("camera", "gripper", "arm"):
+            device = getattr(self.cell, name)
+            try:
+                device.close()
+            except Exception:  # closing is best effort: log and go on to the next device
+                log.exception("closing the %s failed", name)
+            self.links[name] = DeviceLink("closed", "")
+
+
+def realtime_profile(profile: Any) -> Any:
+    """The twin profile on the wall-clock pace (the UI never runs the fast clock)."""
+    return dataclasses.replace(profile, sim=dataclasses.replace(profile.sim, clock="realtime"))
+
+
+def build_session_cell(profile: Any, stop_event: threading.Event) -> SessionCell:
+    if profile.kind == "sim":
+        return _build_twin(profile, stop_event)
+    return _connect_real(profile, stop_event)
+
+
+def _build_twin(profile: Any, stop_event: threading.Event) -> SessionCell:
+    opened = open_cell(realtime_profile(profile), image_size_px=render_size_px(profile))
+    gate = HaltableArm(opened.arm, stop_event)
+    camera = FrameRelay(opened.camera)  # no control loop renders a twin frame in its own thread
+    cell = Cell(arm=gate, gripper=opened.gripper, camera=camera, clock=opened.clock, kind="sim")
+    links = {name: DeviceLink("connected", "twin") for name in DEVICES}
+    return SessionCell(cell, gate, opened.twin, links)
+
+
+def _connect_real(profile: Any, stop_event: threading.Event) -> SessionCell:
+    """Each device on its own (``app.cell_factory.connect_device``), in the factory's order."""
+    links: dict[str, DeviceLink] = {}
+    devices = {}
+    for name in DEVICES:
+        try:
+            devices[name] = connect_device(profile, name)
+        except AppError as exc:
+            log.error("%s not connected: %s", name, exc)
+            links[name] = DeviceLink("offline", str(exc))
+            devices[name] = OFFLINE[name](str(exc), profile)
+        else:
+            links[name] = DeviceLink("connected", device_address(profile, name))
+    gate = HaltableArm(devices["arm"], stop_event)
+    cell = Cell(
+        arm=gate, gripper=devices["gripper"], camera=devices["camera"], clock=MonotonicClock(), kind="real"
+    )
+    return SessionCell(cell, gate, None, links)
+
+
+class _Offline:
+    """A device that did not connect: every use says why and what to do."""
+
+    what = "device"
+
+    def __init__(self, reason: str, profile: Any) -> None:
+        self.reason = reason
+        self.profile = profile
+
+    def _raise(self) -> None:
+        raise HardwareError(
+            f"the {self.what} is not connected ({self.reason}); fix the link and restart the UI"
+        )
+
+    def stop(self) -> None:
+        pass  # nothing moves
+
+    def close(self) -> None:
+        pass
+
+
+class OfflineArm(_Offline):
+    what = "arm"
+
+    def __init__(self, reason: str, profile: Any) -> None:
+        super().__init__(reason, profile)
+        self.period_s = float(profile.motion.period_s)
+
+    def read_state(self) -> ArmState:
+        self._raise()
+
+    def servo_tcp(self, tcp_pose_in_base: np.ndarray) -> None:
+        self._raise()
+
+    def wait_period(self) -> None:
+        self._raise()
+
+    def set_free_drive(self, enabled: bool) -> None:
+        self._raise()
+
+
+class OfflineGripper(_Offline):
+    what = "gripper"
+
+    def __init__(self, reason: str, profile: Any) -> None:
+        super().__init__(reason, profile)
+        self.max_width_mm = float(profile.gripper.max_width_mm)
+        self.max_force_n = float(profile.gripper.max_force_n)
+
+    def read_state(self) -> GripperState:
+        self._raise()
+
+    def move(self, width_mm: float, force_n: float, wait: bool = True) -> GripperState:
+        self._raise()
+
+
+class OfflineCamera(_Offline):
+    what = "camera"
+
+    def __init__(self, reason: str, profile: Any) -> None:
+        super().__init__(reason, profile)
+        self.width_px = int(profile.camera.width_px)
+        self.height_px = int(profile.camera.height_px)
+
+    def latest(self) -> Frame | None:
+        self._raise()
+
+    def wait_newer(self, seq: int, timeout_s: float) -> Frame:
+        self._raise()
+
+
+OFFLINE = {"arm": OfflineArm, "gripper": OfflineGripper, "camera": OfflineCamera}

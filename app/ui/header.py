@@ -1,0 +1,74 @@
+"""The header: which cell this is (twin or REAL, unmistakably), each device link, the robot's mode and
+safety status, and the current job. Always on screen, on every pane."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.text import Text
+from textual.widgets import Static
+
+from app.ui.cellbuild import DEVICES
+
+LINK_STYLE = {"connected": "bold green", "connecting": "yellow", "offline": "bold red", "closed": "dim"}
+
+
+def kind_badge(profile: Any) -> Text:
+    if profile.kind == "real":
+        return Text(" REAL ROBOT ", style="bold white on red")
+    return Text(" TWIN ", style="bold black on green")
+
+
+def header_text(profile: Any, links: dict[str, Any], snapshot: Any, job: Any, fps: float = 0.0) -> Text:
+    """Two lines: the cell (badge, profile) and the job; then each device link and the robot's state."""
+    text = Text.assemble(kind_badge(profile), " profile ", (profile.name, "bold"))
+    if profile.kind == "real":
+        text.append(f"  arm at {profile.arm.host}", style="bold red")
+    text.append("   job ")
+    text.append(*job_words(job))
+    text.append("\n")
+    for name in DEVICES:
+        link = links.get(name)
+        state = link.state if link is not None else "connecting"
+        if snapshot is not None and state == "connected" and name in snapshot.errors:
+            state = "offline"
+        text.append(f"{name} ")
+        text.append(f"● {state}", style=LINK_STYLE.get(state, ""))
+        if name == "camera" and state == "connected" and fps > 0:
+            text.append(f" {fps:.0f} fps", style="dim")
+        text.append("   ")
+    arm = None if snapshot is None else snapshot.arm
+    if arm is not None:
+        text.append("mode ")
+        text.append(arm.robot_mode, style="green" if arm.robot_mode == "RUNNING" else "bold yellow")
+        text.append("   safety ")
+        text.append(
+            arm.safety_status, style="green" if arm.safety_status == "NORMAL" else "bold white on red"
+        )
+    else:
+        text.append("mode ?   safety ?", style="dim")
+    return text
+
+
+def job_words(job: Any) -> tuple[str, str]:
+    if job is None:
+        return "idle", "dim"
+    if job.running:
+        return f"{job.name} running {job.elapsed_s():.0f}s", "bold cyan"
+    style = {"done": "green", "stopped": "yellow", "failed": "bold red"}.get(job.status, "")
+    return f"{job.name} {job.status}", style
+
+
+class StatusHeader(Static):
+    DEFAULT_CSS = """
+    StatusHeader { height: 2; background: $panel; padding: 0 1; }
+    StatusHeader.-real { background: $error 30%; }
+    """
+
+    def show(self, profile: Any, links: dict[str, Any], snapshot: Any, job: Any) -> None:
+        fps = 0.0 if snapshot is None else snapshot.camera_fps
+        self.set_class(profile.kind == "real", "-real")
+        text = header_text(profile, links, snapshot, job, fps)
+        if text != getattr(self, "_shown", None):  # an update re-lays out the screen: only on change
+            self._shown = text
+            self.update(text)

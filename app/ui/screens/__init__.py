@@ -1,0 +1,1 @@
+"""The panes of the operator UI (one per workflow) and its modal dialogs."""

@@ -1,0 +1,130 @@
+"""The Trials pane's workflow: a batch of coarse-to-fine trials through ``app.control.trials`` (the
+same runner ``python -m app trials`` drives), with the live stage and prediction in a latest-value slot
+and the table read back from the trial log itself after every trial."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.control.p0_store import load_p0
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrialLive:
+    """What the Trials pane shows while a trial runs (replaced whole, never edited)."""
+
+    trial: int = 0  # 0-based index in the batch
+    n: int = 0
+    stage: str = "starting"
+    stage_state: str = ""  # "running", or how the stage ended
+    t_xyz_m: tuple[float, ...] = ()
+    yaw_deg: float | None = None
+    predictions: int = 0
+
+
+@dataclass
+class TrialsOutcome:
+    batch_id: str
+    log_path: Path
+    records: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    cancelled: bool = False
+
+
+def trial_log_path(session: Any, object_name: str) -> Path:
+    return session.trials_root / object_name / "trials.jsonl"
+
+
+def run_trials(
+    session: Any, object_name: str, n: int, yaw_range_deg: float, seed: int, rotation: bool = False,
+    refine: bool = True, fusion: bool | None = None, confirm: Any = None,
+) -> TrialsOutcome:  # fmt: skip
+    """Run ``n`` trials on the session's cell; the stop key brakes and ends the batch.
+
+    ``rotation``: the object turns within +- ``yaw_range_deg`` and the -rot model families serve
+    (cone-rot, planar-rot); without it the profile's families and no yaw.
+    """
+    from app.control.c2f_models import load_stage_model
+    from app.control.trial_log import TrialLog, read_trial_log, summarise
+    from app.control.trials import TrialOptions, TrialRunner
+    from app.learn.store import ModelStore
+
+    profile = session.profile
+    session.require_motion("trials")
+    p0 = load_p0(session.data_root, object_name, profile_arg=profile.name)
+    cfg = profile.controller
+    if rotation:
+        cfg = dataclasses.replace(cfg, coarse_family="cone-rot", refine_family="planar-rot")
+    else:
+        yaw_range_deg = 0.0
+    store = ModelStore(session.models_root)
+    coarse = load_stage_model(store, object_name, cfg.coarse_family, cfg)
+    refiner = load_stage_model(store, object_name, cfg.refine_family, cfg) if refine else None
+    options = TrialOptions(
+        n=int(n), seed=int(seed), yaw_range_deg=float(yaw_range_deg),
+        fusion=cfg.fusion if fusion is None else bool(fusion), refine=refine,
+    )  # fmt: skip
+    path = trial_log_path(session, object_name)
+    with session.jobs.run("trials", motion=True) as job:
+        job.progress = TrialLive(0, options.n)
+        session.clear_path()
+        live = _LiveFeed(job, options.n)
+        outcome = TrialsOutcome(options.batch_id, path)
+
+        def finished_one(p: Any) -> None:
+            outcome.records = read_trial_log(path, batch_id=options.batch_id)
+            job.history = list(outcome.records)
+            live.next_trial(p.index + 1)
+            session.clear_path()
+
+        with TrialLog(path) as trial_log:
+            runner = TrialRunner(
+                session.cell, profile, p0, coarse, refiner, trial_log, confirm=confirm,
+                cancel_event=session.stop_event, on_stage=live.on_stage, on_prediction=live.on_prediction,
+                twin=session.twin,
+            )  # fmt: skip
+            batch = runner.run(options, finished_one)
+        outcome.records = read_trial_log(path, batch_id=options.batch_id)
+        outcome.summary = summarise(outcome.records)
+        outcome.cancelled = batch.cancelled
+        job.history = list(outcome.records)
+        job.result = outcome
+        return outcome
+
+
+class _LiveFeed:
+    """Turns the runner's callbacks (worker thread) into :class:`TrialLive` values on the job."""
+
+    def __init__(self, job: Any, n: int) -> None:
+        self.job, self.n = job, n
+        self.trial = 0
+
+    def next_trial(self, index: int) -> None:
+        self.trial = index
+        self.job.progress = TrialLive(
+            min(index, self.n - 1), self.n, "next trial" if index < self.n else "done"
+        )
+
+    def on_stage(self, name: str, record: Any) -> None:
+        last = self.job.progress or TrialLive(self.trial, self.n)
+        state = "running" if record is None else (record.end_reason or ("ok" if record.ok else "failed"))
+        self.job.progress = TrialLive(
+            self.trial, self.n, name, state, last.t_xyz_m, last.yaw_deg, last.predictions
+        )
+
+    def on_prediction(self, event: Any) -> None:
+        last = self.job.progress or TrialLive(self.trial, self.n)
+        q = np.asarray(event.q_wxyz, dtype=float)
+        yaw = float(np.degrees(2.0 * np.arctan2(q[3], q[0])))  # about the tool z axis
+        self.job.progress = TrialLive(
+            self.trial, self.n, event.stage, "running", tuple(float(v) for v in event.t_xyz_m), yaw,
+            last.predictions + 1,
+        )  # fmt: skip

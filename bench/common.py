@@ -1,0 +1,41 @@
+"""Shared setup of the method benchmarks: the demo's profile, P0 on the twin, the machine line.
+
+The benchmarks use the models of a model store (default ``models/``, the shipped ones, trained by
+``python -m app demo --install-models``) and the profile they were trained under: ``sim`` with
+``app.demo.DEMO_SETTINGS``. P0 is taught from the twin's object into a scratch data root: the same
+pose the demo taught (it depends on the profile only).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from app.config import load_profile
+from app.demo import PRESETS, demo_profile, ensure_twin_p0
+
+PAPER_SUCCESS = {  # Table (real robot), success rate %: object -> (no rotation, +-30 deg yaw)
+    "cube": (66.6, 36.4),
+    "cylinder": (63.6, 55.5),
+    "prism": (35.2, 25.0),
+}
+
+
+def bench_profile(object_name: str = "cube", profile_name: str = "sim") -> Any:
+    return demo_profile(load_profile(profile_name), PRESETS["default"], object_name)
+
+
+def twin_p0(profile: Any, object_name: str) -> Any:
+    root = Path(tempfile.mkdtemp(prefix="bench-p0-"))
+    return ensure_twin_p0(profile, root, object_name)
+
+
+def machine_line() -> str:
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return f"machine: {os.cpu_count()} CPU cores, no GPU; load average {load} (1, 5, 15 min)"

@@ -1,0 +1,102 @@
+"""``python -m app demo`` end to end on the twin, at the hidden "tiny" size (a few hundred samples,
+two epochs, one trial): the summary is the last stdout line and every file it lists exists."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.config import load_profile
+from app.demo import PRESETS, demo_profile, ensure_twin_p0
+from app.demo_plots import convergence_stats, min_enclosing_ball
+from app.errors import ConfigError
+
+
+def cli(argv: list[str]) -> tuple[int, str]:
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue()
+
+
+def _paths(summary: dict) -> list[str]:
+    paths = [summary["p0_file"], *summary["plots"].values(), *summary["installed_models"]]
+    paths += [d["dir"] for d in summary["datasets"].values()]
+    paths += [m["dir"] for m in summary["models"].values()] + [
+        m["loss_curve"] for m in summary["models"].values()
+    ]
+    paths += [summary["trials"][k] for k in ("log", "summary_md", "summary_csv")]
+    return paths
+
+
+def test_tiny_demo_runs_end_to_end_and_lists_existing_files(tmp_path):
+    out, models_root = tmp_path / "run", tmp_path / "models"
+    code, stdout = cli(
+        [
+            "demo",
+            "--preset",
+            "tiny",
+            "--out",
+            str(out),
+            "--json",
+            "--install-models",
+            "--models-root",
+            str(models_root),
+        ]
+    )
+    assert code == 0, stdout
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["ok"] and summary["preset"] == "tiny" and summary["quick"]
+    assert summary["trials"]["trials"] == PRESETS["tiny"].trials
+    lo, hi = summary["trials"]["ci95"]
+    assert 0.0 <= lo <= hi <= 1.0
+    assert summary["datasets"]["planar"]["samples"] == PRESETS["tiny"].planar_samples
+    assert summary["datasets"]["cone"]["samples"] == PRESETS["tiny"].cone_samples
+    missing = [p for p in _paths(summary) if not os.path.exists(p)]
+    assert not missing, missing
+    for family in ("planar", "cone"):
+        shipped = models_root / "cube" / family
+        assert (shipped / "model.safetensors").stat().st_size < 5e6
+        assert json.loads((shipped / "model.json").read_text())["family"] == family
+    # a second run into the same folder is refused, not overwritten
+    code, stdout = cli(["demo", "--preset", "tiny", "--out", str(out), "--json"])
+    assert code == 2 and "not empty" in json.loads(stdout.strip().splitlines()[-1])["error"]
+
+
+def test_the_demo_refuses_a_real_cell_profile():
+    real = load_profile("sim").__class__(kind="real")
+    with pytest.raises(ConfigError, match="twin only"):
+        demo_profile(real, PRESETS["tiny"])
+
+
+def test_a_missing_p0_on_the_twin_is_taught_from_the_object(tmp_path):
+    profile = demo_profile(load_profile("sim"), PRESETS["tiny"])
+    p0 = ensure_twin_p0(profile, tmp_path, "cube")
+    assert p0.method == "from-object" and (tmp_path / "objects" / "cube" / "p0.json").is_file()
+    obj = np.array(p0.extra["object_pose_in_base"])
+    assert np.allclose(p0.pose[:2], obj[:2], atol=1e-6)
+    assert p0.pose[2] == pytest.approx(obj[2] + profile.teach.pregrasp_height_m, abs=1e-6)
+    assert ensure_twin_p0(profile, tmp_path, "cube").taught_at == p0.taught_at  # kept, not taught again
+
+
+def test_enclosing_circle_and_sphere_are_the_smallest():
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(12, 3))
+    centre, r = min_enclosing_ball(pts[:, :2])
+    assert np.all(np.linalg.norm(pts[:, :2] - centre, axis=1) <= r + 1e-6)
+    assert sum(np.isclose(np.linalg.norm(pts[:, :2] - centre, axis=1), r, atol=1e-6)) >= 2
+    square = np.array([[1.0, 1.0], [-1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [0.2, 0.1]])
+    centre, r = min_enclosing_ball(square)
+    assert np.allclose(centre, 0.0, atol=1e-9) and r == pytest.approx(np.sqrt(2))
+    stats = convergence_stats({"refine": np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [1.0, 0.0, 4.0]])})
+    assert stats["refine"]["circle_xy_radius_mm"] == pytest.approx(1.0)
+    assert stats["refine"]["mean_height_mm"] == pytest.approx(2.0)
+    assert stats["refine"]["sphere_radius_mm"] <= 2.0 + 1e-6

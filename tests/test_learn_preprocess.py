@@ -1,0 +1,86 @@
+"""Preprocessing, the segment split, augmentation and architecture parsing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from app.dataset.imageproc import to_storage
+from app.errors import ConfigError, DatasetError, ModelError
+from app.learn.augment import augment_batch
+from app.learn.model import build_model, count_parameters, parse_arch
+from app.learn.preprocess import (
+    compute_normalisation,
+    frame_to_input,
+    images_to_input,
+    resize_images,
+    translation_from_output,
+    translation_to_target,
+)
+from app.learn.synthetic import render
+from app.learn.trainset import split_by_segment
+
+
+def stored_images(n: int) -> np.ndarray:
+    return np.stack([render(np.array([0.01 * i - 0.02, 0.0, 0.0]), 0.1 * i) for i in range(n)])
+
+
+def test_normalisation_uses_training_statistics_and_round_trips_labels():
+    images = stored_images(6)
+    t = np.array([[0.01, 0.0, 0.0], [-0.01, 0.02, 0.0], [0.0, -0.02, 0.01]] * 2)
+    norm = compute_normalisation(resize_images(images, 64), t, (160, 120))
+    x = images_to_input(images, norm)
+    assert x.shape == (6, 3, 64, 64) and x.dtype == torch.float32
+    np.testing.assert_allclose(x.mean(dim=(0, 2, 3)).numpy(), 0.0, atol=1e-4)
+    np.testing.assert_allclose(x.std(dim=(0, 2, 3)).numpy(), 1.0, atol=1e-3)
+    np.testing.assert_allclose(translation_from_output(translation_to_target(t, norm), norm), t, atol=1e-15)
+    assert norm.t_scale_m == pytest.approx(np.sqrt(((t - t.mean(0)) ** 2).sum(1).mean() / 3))
+
+
+def test_frame_to_input_is_to_storage_then_the_training_path():
+    frame = render(np.array([0.004, -0.007, 0.003]), 0.2, size=(640, 480), noise_seed=4)
+    norm = compute_normalisation(resize_images(stored_images(3), 64), np.zeros((3, 3)), (160, 120))
+    expected = images_to_input(to_storage(frame, (160, 120))[None], norm)
+    torch.testing.assert_close(frame_to_input(frame, norm), expected, rtol=0, atol=0)
+    with pytest.raises(ModelError, match="trained on 160x120 storage images"):
+        images_to_input(frame[None], norm)
+
+
+def test_split_keeps_segments_whole():
+    segment = np.repeat(np.arange(10), 7)
+    train, val = split_by_segment(segment, 0.2, seed=3)
+    assert set(segment[train]).isdisjoint(segment[val])
+    assert len(train) + len(val) == len(segment) and len(val) >= 0.2 * len(segment)
+    assert np.array_equal(val, split_by_segment(segment, 0.2, seed=3)[1])
+    with pytest.raises(DatasetError, match="at least 2"):
+        split_by_segment(np.zeros(5, dtype=int), 0.2, seed=0)
+
+
+def test_augmentation_is_seeded_bounded_and_off_by_default():
+    x = torch.rand(4, 3, 32, 32)
+    assert augment_batch(x, torch.Generator().manual_seed(0)) is x
+    a = augment_batch(x, torch.Generator().manual_seed(1), colour=0.3, noise_std=0.05, shift_px=2)
+    b = augment_batch(x, torch.Generator().manual_seed(1), colour=0.3, noise_std=0.05, shift_px=2)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert a.shape == x.shape and float(a.min()) >= 0.0 and float(a.max()) <= 1.0
+    assert not torch.equal(a, x)
+
+
+def test_arch_strings():
+    spec = parse_arch("paper+rot6d+coordconv", 128)
+    assert (spec.name, spec.rotation, spec.coordconv, spec.batch_norm) == (
+        "paper+coordconv+rot6d",
+        "rot6d",
+        True,
+        False,
+    )
+    t, rot = build_model(spec).eval()(torch.zeros(2, 3, 128, 128))
+    assert t.shape == (2, 3) and rot.shape == (2, 6)
+    assert count_parameters(build_model(parse_arch("paper", 64))) == 2_651_207
+    with pytest.raises(ConfigError, match="unknown option 'wings'"):
+        parse_arch("paper+wings")
+    with pytest.raises(ConfigError, match="not both"):
+        parse_arch("paper+rot6d+yaw")
+    with pytest.raises(ConfigError, match="multiple of 16"):
+        parse_arch("paper", 100)
