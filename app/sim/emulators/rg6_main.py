@@ -18,6 +18,7 @@ import threading
 from typing import TYPE_CHECKING
 
 from app.errors import AppError, ConfigError
+from app.sim.emulators.entry import run_main
 from app.sim.emulators.rg6_model import FAULTS, FingerTiming, RG6FingerModel
 
 if TYPE_CHECKING:
@@ -135,22 +136,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="rg6-emulator", description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    parser.add_argument("-v", "--verbose", action="store_true")
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
-    try:
-        return run(args)
-    except AppError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return run_main("rg6-emulator", __doc__.split("\n\n")[0], add_arguments, run, argv)
 
 
 if __name__ == "__main__":

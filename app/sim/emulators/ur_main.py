@@ -32,6 +32,7 @@ import numpy as np
 from app.config.loader import load_profile
 from app.errors import AppError, ConfigError
 from app.sim.emulators.camera_twin import DEFAULT_CAMERA_PORT, parse_size, start_twin_camera
+from app.sim.emulators.entry import run_main
 from app.sim.emulators.ur_backend import build_backend
 from app.sim.emulators.ur_controller import URController
 from app.sim.emulators.ur_dashboard import serve_dashboard
@@ -286,22 +287,7 @@ def _start_camera(args: argparse.Namespace, address: str, profile, backend):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="ur-emulator", description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    parser.add_argument("-v", "--verbose", action="store_true")
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
-    try:
-        return run(args)
-    except AppError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return run_main("ur-emulator", __doc__.split("\n\n")[0], add_arguments, run, argv)
 
 
 if __name__ == "__main__":
