@@ -23,9 +23,10 @@ from app.cli.output import add_common, emit
 from app.config import load_profile
 from app.control.c2f_models import load_stage_model
 from app.control.collect_run import render_size_px
-from app.control.p0_store import DEFAULT_DATA_ROOT, load_p0
+from app.control.p0_store import DEFAULT_DATA_ROOT
 from app.control.trial_log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
 from app.control.trials import TrialOptions, TrialProgress, TrialRunner
+from app.demo import ensure_twin_p0
 from app.errors import ConfigError
 
 
@@ -106,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
 
     profile = _profile(args)
     options = _options(args, profile)
-    p0 = load_p0(args.data_root, args.object, profile_arg=args.profile)
+    # On the twin a fresh clone has no P0 yet: teach it from the object (the shipped models' P0).
+    p0 = ensure_twin_p0(profile, args.data_root, args.object, profile_arg=args.profile)
     store = ModelStore(args.models_root)
     cfg = profile.controller
     coarse = load_stage_model(store, args.object, cfg.coarse_family, cfg)

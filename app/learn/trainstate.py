@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from app.dataset.check import label_ranges
 from app.errors import ModelError
 from app.learn.checkpoint import CHECKPOINT_FILE, load_checkpoint, restore_optimizer, save_checkpoint
 from app.learn.curves import plot_loss_curve
@@ -213,6 +214,8 @@ def _model_metadata(
             "samples": len(data.images),
             **run.prep.info(),
             "val_segments": len(np.unique(data.segment[run.prep.val_idx])),
+            # The controller refuses predictions outside what the model was trained on.
+            "label_ranges": label_ranges({"t_xyz_m": data.t_xyz_m, "q_wxyz": data.q_wxyz}),
         },
         "training": {
             "config": dataclasses.asdict(run.cfg),

@@ -1,0 +1,364 @@
+"""The end-to-end demo on the twin: teach P0 -> collect planar + cone -> train both -> trials -> table.
+
+``run_demo(profile, out_dir, sizes)`` does the whole pipeline in one folder (the CLI's ``demo`` command
+and the TUI call it); ``progress(text)`` gets one line per step. Nothing goes to ``models/`` unless
+``install_models_root`` is given. The demo runs the profile with :data:`DEMO_SETTINGS` on top: a
+smaller data region, faster capture speeds and the training recipe that learns in minutes on a CPU
+(coordconv + batch norm, 32 px input, Adam at 1e-3, one torch thread); the shipped models under
+``models/`` were trained this way (``python -m app demo --install-models``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import shutil
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.cell_factory import open_cell
+from app.control.c2f_models import load_stage_model
+from app.control.collect import collect
+from app.control.collect_run import collection_profile, open_writer, render_size_px
+from app.control.p0_store import P0, load_p0, make_p0, p0_path, pregrasp_pose_above, save_p0
+from app.control.trial_log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
+from app.control.trials import TrialOptions, TrialRunner
+from app.demo_plots import plot_convergence, stage_offsets_mm
+from app.errors import ConfigError
+from app.geometry import pose_to_matrix
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str], None]
+FAMILIES = ("planar", "cone")  # refine, coarse (controller.refine_family / coarse_family)
+
+
+@dataclass(frozen=True)
+class DemoSizes:
+    """How big a demo run is; the settings that do not change with size live in DEMO_SETTINGS."""
+
+    name: str
+    planar_samples: int
+    cone_samples: int
+    epochs: int
+    trials: int
+    early_stop_patience_epochs: int = 6
+
+
+PRESETS = {
+    "default": DemoSizes("default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50),
+    "quick": DemoSizes("quick", planar_samples=300, cone_samples=480, epochs=10, trials=10),
+    "tiny": DemoSizes("tiny", planar_samples=100, cone_samples=150, epochs=2, trials=1),  # tests only
+}
+
+# section -> field -> value, applied over the profile (recorded in the summary)
+DEMO_SETTINGS: dict[str, dict[str, Any]] = {
+    "motion": {"period_s": 0.008},  # the twin's fast clock: fewer cycles per simulated second
+    "collect.planar": {"side_m": 0.05, "rows": 5, "speed_mps": 0.04},
+    "collect.cone": {
+        "side_m": 0.05,
+        "grid": 3,
+        "heights": 3,
+        "height_min_m": 0.04,
+        "height_max_m": 0.13,
+        "speed_mps": 0.15,
+    },
+    "train": {
+        "batch_size": 16,
+        "lr": 1e-3,
+        "arch": "paper+coordconv+bn",
+        "input_size_px": 32,
+        "lr_patience_epochs": 3,
+        "cpu_threads": 1,
+    },
+    "controller": {
+        "coarse_speed_mps": 0.1,
+        "refine_speed_mps": 0.05,
+        "descend_speed_mps": 0.12,
+        "coarse_dz_tolerance_m": 0.02,
+        "refine_tolerance_m": 0.003,
+        "lift_m": 0.06,
+        "hold_s": 0.3,
+    },
+    "trials": {"start_height_m": 0.12, "start_offset_m": 0.02, "object_offset_m": 0.015},
+}
+
+
+def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
+    head, _, rest = dotted.partition(".")
+    inner = getattr(obj, head)
+    new_inner = _replace_path(inner, rest, values) if rest else dataclasses.replace(inner, **values)
+    return dataclasses.replace(obj, **{head: new_inner})
+
+
+def demo_profile(profile: Any, sizes: DemoSizes, object_name: str | None = None) -> Any:
+    """The profile with DEMO_SETTINGS, the run's sizes and (optionally) another scene object."""
+    if profile.kind != "sim":
+        raise ConfigError(
+            f"the demo runs on the twin only; profile {profile.name!r} has kind = {profile.kind!r}: "
+            'use --profile sim (or a profile with kind = "sim")'
+        )
+    for dotted, values in DEMO_SETTINGS.items():
+        profile = _replace_path(profile, dotted, values)
+    profile = _replace_path(profile, "collect.planar", {"samples": sizes.planar_samples})
+    profile = _replace_path(profile, "collect.cone", {"samples": sizes.cone_samples})
+    profile = _replace_path(
+        profile,
+        "train",
+        {"epochs": sizes.epochs, "early_stop_patience_epochs": sizes.early_stop_patience_epochs},
+    )
+    if object_name:
+        profile = _replace_path(profile, "scene", {"object": object_name})
+    return profile
+
+
+def teach_from_object(profile: Any, data_root: Path | str) -> P0:
+    """Twin only: P0 above the scene object's true pose (what ``teach --from-object`` does), saved."""
+    if profile.kind != "sim":
+        raise ConfigError("P0 can be derived from the object only on the twin; teach it on the real cell")
+    cell = open_cell(profile).twin
+    try:
+        state = cell.arm.read_state()
+        object_pose = np.asarray(cell.object_pose_in_base(), dtype=float)
+        pose = pregrasp_pose_above(
+            object_pose,
+            profile.teach.pregrasp_height_m,
+            np.radians(profile.teach.yaw_offset_deg),
+            near_tool_rot=pose_to_matrix(state.tcp_pose_in_base)[:3, :3],
+        )
+    finally:
+        cell.close()
+    p0 = make_p0(
+        profile.scene.object,
+        pose,
+        profile.teach.grasp_depth_m,
+        profile.gripper.open_width_mm,
+        method="from-object",
+        profile_name=profile.name,
+        profile_hash=profile.source_hash,
+        joints_rad=np.asarray(state.joints_rad).tolist(),
+        extra={
+            "object_pose_in_base": object_pose.tolist(),
+            "pregrasp_height_m": profile.teach.pregrasp_height_m,
+        },
+    )
+    save_p0(data_root, p0)
+    return p0
+
+
+def ensure_twin_p0(profile: Any, data_root: Path | str, object_name: str, profile_arg: str = "sim") -> P0:
+    """The object's P0; on the twin, taught from the object first when there is none (a fresh clone).
+
+    On the real cell a missing P0 stays an error (``load_p0``'s, naming the teach command)."""
+    if p0_path(data_root, object_name).is_file() or profile.kind != "sim":
+        return load_p0(data_root, object_name, profile_arg=profile_arg)
+    if profile.scene.object != object_name:
+        profile = _replace_path(profile, "scene", {"object": object_name})
+    log.info("no P0 for %s under %s: teaching it from the twin's object", object_name, data_root)
+    return teach_from_object(profile, data_root)
+
+
+def _collect(
+    profile: Any, p0: P0, family: str, n: int, out: Path, data_root: Path, stop: threading.Event
+) -> dict:
+    cprofile = collection_profile(profile)
+    writer = open_writer(cprofile, p0, family, n, 0, out, data_root, "sim")
+    cell = open_cell(cprofile, render_size_px(cprofile)).twin
+    try:
+        result = collect(cell, cprofile, p0, family, n, writer, None, stop)
+    finally:
+        cell.close()
+        writer.close(end=writer.count >= n)
+    if not result.complete:
+        raise ConfigError(f"collecting {family} stopped at {result.samples}/{n} samples (stopped by request)")
+    return {"dir": str(out), "samples": result.samples, "seconds": round(result.seconds, 2)}
+
+
+def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: threading.Event) -> dict:
+    from app.learn.train import train_from_dirs
+
+    meta = {"object": profile.scene.object, "family": family, "trained_by": "python -m app demo"}
+    result = train_from_dirs(
+        [dataset_dir], profile.train, model_dir, metadata=meta, stop_requested=stop.is_set
+    )
+    m = result.val_metrics
+    return {
+        "dir": str(model_dir),
+        "best_epoch": result.best_epoch,
+        "epochs_run": result.epochs_run,
+        "stopped_reason": result.stopped_reason,
+        "val_translation_error_mean_m": m["translation_error_m"]["mean"],
+        "val_rotation_error_mean_rad": m["rotation_error_rad"]["mean"],
+        "loss_curve": str(model_dir / "loss_curve.png"),
+    }
+
+
+def run_trials(
+    profile: Any,
+    p0: P0,
+    models_root: Path,
+    log_path: Path,
+    options: TrialOptions,
+    stop: threading.Event | None = None,
+    on_trial: Callable[[Any], None] | None = None,
+) -> list[dict]:
+    """A batch of trials with the (object, family) models of ``models_root``; the batch's records."""
+    from app.learn.store import ModelStore
+
+    store, cfg = ModelStore(models_root), profile.controller
+    coarse = load_stage_model(store, p0.object_name, cfg.coarse_family, cfg)
+    refine = load_stage_model(store, p0.object_name, cfg.refine_family, cfg) if options.refine else None
+    with TrialLog(log_path) as trial_log:
+        cell = open_cell(profile, render_size_px(profile)).twin
+        try:
+            runner = TrialRunner(cell, profile, p0, coarse, refine, trial_log, cancel_event=stop)
+            runner.run(options, on_trial)
+        finally:
+            cell.close()
+    return read_trial_log(log_path, batch_id=options.batch_id)
+
+
+def install_models(model_dirs: dict[str, Path], models_root: Path, object_name: str) -> list[str]:
+    """Copy weights + metadata (+ loss curve) of each family into ``models_root/object/family``."""
+    installed = []
+    for family, src in model_dirs.items():
+        dst = Path(models_root) / object_name / family
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in ("model.safetensors", "model.json", "loss_curve.png"):
+            if (src / name).is_file():
+                shutil.copy2(src / name, dst / name)
+        installed.append(str(dst))
+    return installed
+
+
+def run_demo(
+    profile: Any,
+    out_dir: Path | str,
+    sizes: DemoSizes,
+    progress: Progress | None = None,
+    stop_event: threading.Event | None = None,
+    install_models_root: Path | str | None = None,
+) -> dict[str, Any]:
+    """Run the whole pipeline into ``out_dir``; returns the summary (every path it lists exists)."""
+    say = progress or (lambda text: log.info("%s", text))
+    stop = stop_event or threading.Event()
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise ConfigError(f"{out} is not empty: give another --out folder (the demo never overwrites a run)")
+    started = time.monotonic()
+    obj = profile.scene.object
+    data_root, models_root = out / "data", out / "models"
+    timings: dict[str, float] = {}
+
+    def step(name: str, fn: Callable[[], Any]) -> Any:
+        t0 = time.monotonic()
+        value = fn()
+        timings[name] = round(time.monotonic() - t0, 2)
+        say(f"{name}: done in {timings[name]:.1f} s (total {time.monotonic() - started:.0f} s)")
+        return value
+
+    say(f"demo ({sizes.name}) in {out}: object {obj}, profile {profile.name}")
+    p0 = step("teach", lambda: teach_from_object(profile, data_root))
+    datasets, models = {}, {}
+    for family, n in (("planar", sizes.planar_samples), ("cone", sizes.cone_samples)):
+        say(f"collect {family}: {n} samples")
+        ds = out / "datasets" / obj / family
+        datasets[family] = step(
+            f"collect_{family}", lambda f=family, n=n, ds=ds: _collect(profile, p0, f, n, ds, data_root, stop)
+        )
+    for family in FAMILIES:
+        say(f"train {family}: up to {profile.train.epochs} epochs")
+        ds, md = out / "datasets" / obj / family, models_root / obj / family
+        models[family] = step(
+            f"train_{family}", lambda f=family, ds=ds, md=md: _train(profile, f, ds, md, stop)
+        )
+    options = TrialOptions(n=sizes.trials, seed=profile.trials.seed)
+    log_path = out / "trials" / "trials.jsonl"
+    say(f"trials: {sizes.trials}")
+
+    def on_trial(p: Any) -> None:
+        say(f"trial {p.index + 1}/{p.n}: {p.outcome}{f' ({p.failure_kind})' if p.failure_kind else ''}")
+
+    records = step("trials", lambda: run_trials(profile, p0, models_root, log_path, options, stop, on_trial))
+    return _finish(
+        out,
+        sizes,
+        profile,
+        p0,
+        datasets,
+        models,
+        records,
+        log_path,
+        options,
+        timings,
+        started,
+        install_models_root,
+    )
+
+
+def _finish(
+    out: Path,
+    sizes: DemoSizes,
+    profile: Any,
+    p0: P0,
+    datasets: dict,
+    models: dict,
+    records: list,
+    log_path: Path,
+    options: TrialOptions,
+    timings: dict,
+    started: float,
+    install_models_root: Path | str | None,
+) -> dict[str, Any]:
+    from app.dataset.format import write_file_atomic
+
+    summary = summarise(records)
+    title = f"demo ({sizes.name}) {p0.object_name}: {summary['trials']} trials"
+    md_path, csv_path = out / "trials" / "summary.md", out / "trials" / "summary.csv"
+    write_file_atomic(md_path, summary_markdown(summary, title).encode())
+    write_file_atomic(csv_path, records_csv(records).encode())
+    plot_path = out / "plots" / "convergence.png"
+    convergence = plot_convergence(stage_offsets_mm(records), plot_path, title)
+    curves = {}
+    for family, info in models.items():
+        curve = out / "plots" / f"loss_{family}.png"
+        if Path(info["loss_curve"]).is_file():
+            shutil.copy2(info["loss_curve"], curve)
+            curves[family] = str(curve)
+    installed = (
+        install_models(
+            {f: Path(m["dir"]) for f, m in models.items()}, Path(install_models_root), p0.object_name
+        )
+        if install_models_root
+        else []
+    )
+    return {
+        "ok": True,
+        "preset": sizes.name,
+        "quick": sizes.name != "default",
+        "object": p0.object_name,
+        "out_dir": str(out),
+        "p0_file": str(p0_path(out / "data", p0.object_name)),
+        "datasets": datasets,
+        "models": models,
+        "trials": {
+            **summary,
+            "log": str(log_path),
+            "summary_md": str(md_path),
+            "summary_csv": str(csv_path),
+            "batch_id": options.batch_id,
+        },
+        "convergence": convergence,
+        "plots": {"convergence": str(plot_path), **{f"loss_{f}": p for f, p in curves.items()}},
+        "installed_models": installed,
+        "timings_s": timings,
+        "wall_s": round(time.monotonic() - started, 1),
+        "settings": DEMO_SETTINGS,
+        "sizes": dataclasses.asdict(sizes),
+    }
