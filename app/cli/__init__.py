@@ -30,8 +30,8 @@ COMMAND_MODULES = [
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m app",
-        description="Self-supervised visual grasping for a UR5e + RG6: twin, real cell, learning, operator UI. "
-        "With no command the operator's terminal UI opens.",
+        description="Self-supervised visual grasping for a UR5e + RG6: twin, real cell, learning, "
+        "operator UI. With no command the operator's terminal UI opens.",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging on stderr")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -36,8 +36,15 @@ def run_sim_check(profile: Profile) -> dict[str, Any]:
     finally:
         cell.close()
     ok = all(s["ok"] for s in steps.values())
-    return {"ok": ok, "profile": profile.name, "clock": profile.sim.clock, "object": profile.scene.object,
-            "build_s": round(build_s, 3), "total_s": round(time.perf_counter() - t0, 3), "steps": steps}
+    return {
+        "ok": ok,
+        "profile": profile.name,
+        "clock": profile.sim.clock,
+        "object": profile.scene.object,
+        "build_s": round(build_s, 3),
+        "total_s": round(time.perf_counter() - t0, 3),
+        "steps": steps,
+    }
 
 
 def _step(fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
@@ -60,8 +67,13 @@ def _check_kinematics(cell, profile: Profile) -> dict[str, Any]:
     err_m = float(np.linalg.norm(expected[:3, 3] - actual[:3, 3]))
     err_rad = rotation_angle_between(expected[:3, :3], actual[:3, :3])
     ok = err_m <= FK_TOL_M and err_rad <= FK_TOL_RAD
-    return {"ok": ok, "summary": f"TCP vs UR DH: {err_m * 1000:.4f} mm, {err_rad:.5f} rad",
-            "error_m": err_m, "error_rad": err_rad, "tcp_pose_in_base": state.tcp_pose_in_base.tolist()}
+    return {
+        "ok": ok,
+        "summary": f"TCP vs UR DH: {err_m * 1000:.4f} mm, {err_rad:.5f} rad",
+        "error_m": err_m,
+        "error_rad": err_rad,
+        "tcp_pose_in_base": state.tcp_pose_in_base.tolist(),
+    }
 
 
 def _check_path(cell, profile: Profile) -> dict[str, Any]:
@@ -87,10 +99,16 @@ def _check_path(cell, profile: Profile) -> dict[str, Any]:
     final = invert(pose_to_matrix(start)) @ pose_to_matrix(cell.arm.read_state().tcp_pose_in_base)
     back_m = float(np.linalg.norm(final[:3, 3]))
     ok = worst_m <= 1e-3 and back_m <= 1e-3
-    return {"ok": ok, "summary": f"{PATH_SIDE_M * 100:.0f} cm square: worst arrival {worst_m * 1000:.3f} mm, "
-            f"{cycles} cycles, real-time factor {sim_s / wall:.1f}x",
-            "worst_arrival_error_m": worst_m, "cycles": cycles, "realtime_factor": sim_s / wall,
-            "clamps": safe.clamp_count, "refusals": safe.refusal_count}
+    return {
+        "ok": ok,
+        "summary": f"{PATH_SIDE_M * 100:.0f} cm square: worst arrival {worst_m * 1000:.3f} mm, "
+        f"{cycles} cycles, real-time factor {sim_s / wall:.1f}x",
+        "worst_arrival_error_m": worst_m,
+        "cycles": cycles,
+        "realtime_factor": sim_s / wall,
+        "clamps": safe.clamp_count,
+        "refusals": safe.refusal_count,
+    }
 
 
 def _check_gripper(cell, profile: Profile) -> dict[str, Any]:
@@ -99,11 +117,19 @@ def _check_gripper(cell, profile: Profile) -> dict[str, Any]:
     closed = cell.gripper.move(0.0, profile.gripper.grip_force_n)
     close_s = cell.clock.now() - t0
     opened = cell.gripper.move(profile.gripper.open_width_mm, profile.gripper.grip_force_n)
-    ok = (not closed.grip_detected) and closed.width_mm < 2.0 and abs(
-        opened.width_mm - profile.gripper.open_width_mm) < 2.0
-    return {"ok": ok, "summary": f"closed to {closed.width_mm:.1f} mm in {close_s:.2f} s (grip "
-            f"{'detected' if closed.grip_detected else 'none'}), opened to {opened.width_mm:.1f} mm",
-            "closed_width_mm": closed.width_mm, "opened_width_mm": opened.width_mm, "close_s": close_s}
+    ok = (
+        (not closed.grip_detected)
+        and closed.width_mm < 2.0
+        and abs(opened.width_mm - profile.gripper.open_width_mm) < 2.0
+    )
+    return {
+        "ok": ok,
+        "summary": f"closed to {closed.width_mm:.1f} mm in {close_s:.2f} s (grip "
+        f"{'detected' if closed.grip_detected else 'none'}), opened to {opened.width_mm:.1f} mm",
+        "closed_width_mm": closed.width_mm,
+        "opened_width_mm": opened.width_mm,
+        "close_s": close_s,
+    }
 
 
 def _check_camera(cell) -> dict[str, Any]:
@@ -116,6 +142,10 @@ def _check_camera(cell) -> dict[str, Any]:
     per_frame_ms = (time.perf_counter() - t0) / n * 1000
     std = float(frame.image.std())
     ok = frame.image.shape == (cell.camera.height_px, cell.camera.width_px, 3) and std > 5.0
-    return {"ok": ok, "summary": f"{frame.image.shape[1]}x{frame.image.shape[0]} frames, pixel std {std:.1f}, "
-            f"{per_frame_ms:.2f} ms per frame (incl. physics)", "pixel_std": std,
-            "ms_per_frame": per_frame_ms}
+    return {
+        "ok": ok,
+        "summary": f"{frame.image.shape[1]}x{frame.image.shape[0]} frames, pixel std {std:.1f}, "
+        f"{per_frame_ms:.2f} ms per frame (incl. physics)",
+        "pixel_std": std,
+        "ms_per_frame": per_frame_ms,
+    }

@@ -55,6 +55,11 @@ def run_snapshot(args: argparse.Namespace) -> int:
         from app.errors import AppError
 
         raise AppError(f"could not write {args.out}: check the folder exists and is writable")
-    result = {"ok": True, "out": args.out, "width_px": image.shape[1], "height_px": image.shape[0],
-              "seconds": round(time.perf_counter() - t0, 3)}
+    result = {
+        "ok": True,
+        "out": args.out,
+        "width_px": image.shape[1],
+        "height_px": image.shape[0],
+        "seconds": round(time.perf_counter() - t0, 3),
+    }
     return emit(args, result, f"saved {image.shape[1]}x{image.shape[0]} wrist-camera image to {args.out}")

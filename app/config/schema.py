@@ -16,7 +16,7 @@ class ArmConfig:
     host: str = text("127.0.0.2", "robot IP (real cell only)")
     connect_timeout_s: float = num(3.0, 0.1, 60.0)
     home_joints_rad: tuple[float, ...] = vec(
-        (-0.0747, -1.6899, 1.7151, -1.596, -1.5708, -0.0747), -6.3, 6.3, "TCP 25 cm above the object, tool down"
+        (-0.0747, -1.6899, 1.7151, -1.596, -1.5708, -0.0747), -6.3, 6.3, "TCP 25 cm above the object"
     )
     tcp_offset_m: tuple[float, ...] = vec(
         (0.0, 0.0, 0.2), -0.5, 0.5, "flange -> fingertip centre, flange frame"
