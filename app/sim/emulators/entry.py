@@ -29,7 +29,7 @@ def run_main(
     try:
         return run(args)
     except AppError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        sys.stderr.write(f"error: {exc}\n")  # a process entry point: its output is the CLI's
         return 2
     except KeyboardInterrupt:
         return 130
