@@ -34,7 +34,9 @@ def test_train_then_eval_then_table(tmp_path, capsys, dataset_dirs):
     ])  # fmt: skip
     model_dir = models / "cube" / "synthetic"  # object and family come from the dataset's meta
     assert code == 0 and result["ok"] and result["model_dir"] == str(model_dir)
-    assert result["epochs_run"] == 2 and result["input_size_px"] == 32 and result["arch"] == "paper"
+    assert (
+        result["epochs_run"] == 2 and result["input_size_px"] == 32 and result["arch"] == "paper+rot6d"
+    )  # the default
     assert (model_dir / WEIGHTS_FILE).is_file() and (model_dir / META_FILE).is_file()
 
     code, report = run_json(

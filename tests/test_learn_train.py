@@ -26,7 +26,7 @@ SEGMENTS, FRAMES, DATA_SEED = 48, 8, 5
 FRAME_SIZE = (320, 240)  # camera frames; the writer stores them at 160x120
 FAST = TrainConfig(
     epochs=14, batch_size=16, lr=1e-3, input_size_px=32, seed=1, val_fraction=0.25, cpu_threads=1,
-    early_stop_patience_epochs=100, lr_patience_epochs=4,
+    early_stop_patience_epochs=100, lr_patience_epochs=4, arch="paper",  # baseline: margins measured on it
 )  # fmt: skip
 
 

@@ -108,7 +108,7 @@ class TrainConfig:
     early_stop_patience_epochs: int = num(15, 1, 100000, "epochs without improvement before stopping")
     min_delta: float = num(0.001, 0.0, 0.5, "relative val-loss improvement that counts (0.001 = 0.1 %)")
     input_size_px: int = num(64, 16, 512, "network input side, a multiple of 16 (64 or 128)")
-    arch: str = text("paper", "'paper' or 'paper+opt+...' with opts coordconv, bn, rot6d, yaw")
+    arch: str = text("paper+rot6d", "'paper' (the baseline) or 'paper+opt+...': coordconv, bn, rot6d, yaw")
     dropout: float = num(0.1, 0.0, 0.9, "dropout after each hidden fully connected layer")
     rotation_loss_weight: float = num(0.01, 0.0, 100.0, "loss = MSE(t, m) + weight * MSE(rotation)")
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")

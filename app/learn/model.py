@@ -11,6 +11,13 @@ Options beyond the paper, named in the arch string ``paper+option+...``:
   the convolutions can see *where* a feature is, which is what a pose regressor needs.
 - ``bn``: batch normalisation after each convolution.
 - ``rot6d`` / ``yaw``: rotation head without the quaternion sign ambiguity (see ``rotations.py``).
+
+Measured on the same procedurally drawn data (bench/bench_learn.py, bench/RESULTS.md): ``rot6d`` beat
+the paper's quaternion head on every run (2,800 samples, 40 epochs, 2 seeds: translation 1.59 -> 1.37
+and 1.60 -> 1.46 mm, accuracy 0.97 -> 0.99; 1,400 samples, 15 epochs: the error halved), so the
+[train] default is ``paper+rot6d``. Batch norm sped up early training (7.5 -> 5.2 mm at 15 epochs),
+CoordConv barely moved it, and neither helped at convergence (coordconv+bn+rot6d 1.68 mm vs rot6d
+1.46 mm); ``yaw`` is as good as ``rot6d`` but only for in-plane rotations.
 """
 
 from __future__ import annotations

@@ -158,7 +158,7 @@ def train_model(
         run = Run(cfg, spec, prep, data, net, optimizer, Path(model_dir), device, threads)
         load_resume_state(run, resume)
         log.info(
-            "training %s at %d px on %s (%d threads): %d train / %d validation samples, epochs %d..%d",
+            "training %s at %d px on %s, torch threads %d: %d train / %d validation samples, epochs %d..%d",
             *(spec.name, spec.input_size_px, device, threads, len(prep.train_idx), len(prep.val_idx)),
             *(run.progress.epoch + 1, cfg.epochs),
         )
