@@ -26,17 +26,16 @@ from app.cell_factory import open_cell
 from app.control.c2f_models import load_stage_model
 from app.control.collect import collect
 from app.control.collect_run import collection_profile, open_writer, render_size_px
-from app.control.p0_store import P0, load_p0, make_p0, p0_path, pregrasp_pose_above, save_p0
+from app.control.p0_store import P0, load_p0, make_p0, p0_path, p0_pose_from_object, save_p0
+from app.control.trajectories import FAMILY_FIELDS
 from app.control.trial_log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
 from app.control.trials import TrialOptions, TrialRunner
 from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.errors import ConfigError
-from app.geometry import pose_to_matrix
 
 log = logging.getLogger(__name__)
 
 Progress = Callable[[str], None]
-FAMILIES = ("planar", "cone")  # refine, coarse (controller.refine_family / coarse_family)
 
 
 @dataclass(frozen=True)
@@ -49,13 +48,34 @@ class DemoSizes:
     epochs: int
     trials: int
     early_stop_patience_epochs: int = 6
+    planar_rot_samples: int = 0  # the --yaw variant's datasets (0: as many as planar / cone)
+    cone_rot_samples: int = 0
+    rot_epochs: int = 0  # the --yaw variant's epoch cap (0: epochs); the yaw keeps improving longer
+
+    def samples(self, family: str) -> int:
+        """Dataset size of a family (planar, planar-rot, cone, cone-rot)."""
+        plain = self.planar_samples if family.startswith("planar") else self.cone_samples
+        rot = self.planar_rot_samples if family.startswith("planar") else self.cone_rot_samples
+        return (rot or plain) if family.endswith("-rot") else plain
 
 
 PRESETS = {
-    "default": DemoSizes("default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50),
-    "quick": DemoSizes("quick", planar_samples=300, cone_samples=480, epochs=10, trials=10),
+    "default": DemoSizes(
+        "default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50,
+        planar_rot_samples=2000, cone_rot_samples=2850, rot_epochs=40,
+    ),
+    "quick": DemoSizes(
+        "quick", planar_samples=300, cone_samples=480, epochs=10, trials=10,
+        planar_rot_samples=400, cone_rot_samples=600,
+    ),
     "tiny": DemoSizes("tiny", planar_samples=100, cone_samples=150, epochs=2, trials=1),  # tests only
-}
+}  # fmt: skip
+
+# The twin's gripper fingers in the wrist image (x0, y0, x1, y1 fractions; measured at 100 mm opening:
+# x 0-0.22 and 0.78-0.99, y 0.70-0.99). Blanked for the network: under the world-fixed light their
+# shading turns with the tool, a yaw cue that is absent when the object turns instead
+# (bench/bench_yaw_transfer.py).
+TWIN_FINGERS = (0.0, 0.68, 0.24, 1.0, 0.76, 0.68, 1.0, 1.0)
 
 # section -> field -> value, applied over the profile (recorded in the summary)
 DEMO_SETTINGS: dict[str, dict[str, Any]] = {
@@ -70,6 +90,7 @@ DEMO_SETTINGS: dict[str, dict[str, Any]] = {
         "speed_mps": 0.15,
     },
     "train": {
+        "tool_mask": TWIN_FINGERS,
         "batch_size": 16,
         "lr": 1e-3,
         "arch": "paper+coordconv+bn",
@@ -89,6 +110,21 @@ DEMO_SETTINGS: dict[str, dict[str, Any]] = {
     "trials": {"start_height_m": 0.12, "start_offset_m": 0.02, "object_offset_m": 0.015},
 }
 
+# --yaw: the rotation families (planar-rot refines, cone-rot approaches), objects placed with a random
+# yaw inside the trained +- 30 deg, and the yaw head (no tilt to learn: the tool stays vertical)
+DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
+    "collect.planar_rot": {
+        "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0,
+    },
+    "collect.cone_rot": {
+        "side_m": 0.05, "grid": 3, "heights": 3, "height_min_m": 0.04, "height_max_m": 0.13,
+        "speed_mps": 0.15, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0, "yaw_steps": 5,
+    },
+    "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
+    "trials": {"yaw_range_deg": 20.0},
+    "train": {"arch": "paper+coordconv+bn+yaw"},
+}  # fmt: skip
+
 
 def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
     head, _, rest = dotted.partition(".")
@@ -97,21 +133,23 @@ def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
     return dataclasses.replace(obj, **{head: new_inner})
 
 
-def demo_profile(profile: Any, sizes: DemoSizes, object_name: str | None = None) -> Any:
-    """The profile with DEMO_SETTINGS, the run's sizes and (optionally) another scene object."""
+def demo_profile(
+    profile: Any, sizes: DemoSizes, object_name: str | None = None, with_yaw: bool = False
+) -> Any:
+    """The profile with DEMO_SETTINGS (and DEMO_YAW_SETTINGS), the run's sizes and (optionally) another
+    scene object."""
     if profile.kind != "sim":
         raise ConfigError(
             f"the demo runs on the twin only; profile {profile.name!r} has kind = {profile.kind!r}: "
             'use --profile sim (or a profile with kind = "sim")'
         )
-    for dotted, values in DEMO_SETTINGS.items():
+    for dotted, values in [*DEMO_SETTINGS.items(), *(DEMO_YAW_SETTINGS.items() if with_yaw else [])]:
         profile = _replace_path(profile, dotted, values)
-    profile = _replace_path(profile, "collect.planar", {"samples": sizes.planar_samples})
-    profile = _replace_path(profile, "collect.cone", {"samples": sizes.cone_samples})
+    for family, section in FAMILY_FIELDS.items():
+        profile = _replace_path(profile, f"collect.{section}", {"samples": sizes.samples(family)})
+    epochs = (sizes.rot_epochs or sizes.epochs) if with_yaw else sizes.epochs
     profile = _replace_path(
-        profile,
-        "train",
-        {"epochs": sizes.epochs, "early_stop_patience_epochs": sizes.early_stop_patience_epochs},
+        profile, "train", {"epochs": epochs, "early_stop_patience_epochs": sizes.early_stop_patience_epochs}
     )
     if object_name:
         profile = _replace_path(profile, "scene", {"object": object_name})
@@ -125,13 +163,7 @@ def teach_from_object(profile: Any, data_root: Path | str) -> P0:
     cell = open_cell(profile).twin
     try:
         state = cell.arm.read_state()
-        object_pose = np.asarray(cell.object_pose_in_base(), dtype=float)
-        pose = pregrasp_pose_above(
-            object_pose,
-            profile.teach.pregrasp_height_m,
-            np.radians(profile.teach.yaw_offset_deg),
-            near_tool_rot=pose_to_matrix(state.tcp_pose_in_base)[:3, :3],
-        )
+        pose, extra = p0_pose_from_object(cell.object_pose_in_base(), state.tcp_pose_in_base, profile.teach)
     finally:
         cell.close()
     p0 = make_p0(
@@ -143,10 +175,7 @@ def teach_from_object(profile: Any, data_root: Path | str) -> P0:
         profile_name=profile.name,
         profile_hash=profile.source_hash,
         joints_rad=np.asarray(state.joints_rad).tolist(),
-        extra={
-            "object_pose_in_base": object_pose.tolist(),
-            "pregrasp_height_m": profile.teach.pregrasp_height_m,
-        },
+        extra=extra,
     )
     save_p0(data_root, p0)
     return p0
@@ -266,19 +295,23 @@ def run_demo(
     say(f"demo ({sizes.name}) in {out}: object {obj}, profile {profile.name}")
     p0 = step("teach", lambda: teach_from_object(profile, data_root))
     datasets, models = {}, {}
-    for family, n in (("planar", sizes.planar_samples), ("cone", sizes.cone_samples)):
+    families = (profile.controller.refine_family, profile.controller.coarse_family)
+    for family in families:
+        n = sizes.samples(family)
         say(f"collect {family}: {n} samples")
         ds = out / "datasets" / obj / family
         datasets[family] = step(
             f"collect_{family}", lambda f=family, n=n, ds=ds: _collect(profile, p0, f, n, ds, data_root, stop)
         )
-    for family in FAMILIES:
+    for family in families:
         say(f"train {family}: up to {profile.train.epochs} epochs")
         ds, md = out / "datasets" / obj / family, models_root / obj / family
         models[family] = step(
             f"train_{family}", lambda f=family, ds=ds, md=md: _train(profile, f, ds, md, stop)
         )
-    options = TrialOptions(n=sizes.trials, seed=profile.trials.seed)
+    options = TrialOptions(
+        n=sizes.trials, seed=profile.trials.seed, yaw_range_deg=profile.trials.yaw_range_deg
+    )
     log_path = out / "trials" / "trials.jsonl"
     say(f"trials: {sizes.trials}")
 
@@ -359,6 +392,8 @@ def _finish(
         "installed_models": installed,
         "timings_s": timings,
         "wall_s": round(time.monotonic() - started, 1),
+        "with_yaw": profile.controller.coarse_family.endswith("-rot"),
         "settings": DEMO_SETTINGS,
+        "yaw_settings": DEMO_YAW_SETTINGS if profile.controller.coarse_family.endswith("-rot") else None,
         "sizes": dataclasses.asdict(sizes),
     }

@@ -1,14 +1,15 @@
 """Table 2 on the twin: held-out error per object x family, training time, inference latency.
 
     python bench/bench_table2.py [--models-root models] [--samples 400] [--train-dataset DIR]
-                                 [--epochs-64 2] [--repeats 300]
+                                 [--repeats 300] [--only FAMILY[,FAMILY]]
 
 - held-out error: for every model of the store, a fresh dataset of its family collected on paths the
-  model never saw (other zig-zag rows, other cone start grid and heights, another seed), then
-  ``app.learn.evaluate.evaluate_dirs``; mean translation (mm) and rotation (rad) errors.
-- training time at 64 x 64 on a paper-sized dataset (``--train-dataset``, e.g. the demo's 2,750-sample
-  cone run): seconds per epoch over ``--epochs-64`` epochs, and that times the epochs the shipped
-  model needed to early-stop (a projection, printed as such); the shipped 32 px run's measured time.
+  model never saw (other zig-zag rows and yaw sweep, other cone start grid, heights and yaws, another
+  seed), then ``app.learn.evaluate.evaluate_dirs``: translation (mm) and rotation (rad, the paper's sum
+  over the three axes) errors, and the accuracy (t < 5 mm and r < 5 deg).
+- training time (``--train-dataset``, e.g. the demo's 2,750-sample cone run): the profile's own
+  ``[train]`` recipe (64 x 64, Adam 1e-4 halved on plateau) run to its early stop; wall time, epochs,
+  seconds per epoch and the validation figures of the best epoch.
 - inference latency, batch of one, 640 x 480 frame in -> correction out, one torch thread: p50 / p99.
 """
 
@@ -27,16 +28,20 @@ import torch
 from common import bench_profile, machine_line, twin_p0
 
 from app.cell_factory import open_cell
+from app.config import load_profile
 from app.control.collect import collect
 from app.control.collect_run import collection_profile, open_writer, render_size_px
+from app.control.trajectories import FAMILY_FIELDS
 from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore, load_model
 from app.learn.train import train_from_dirs
 
-HELD_OUT = {  # paths that avoid the training ones (demo: planar side 0.05 rows 5; cone side 0.05 grid 3)
+HELD_OUT = {  # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, 5 yaws)
     "planar": {"side_m": 0.046, "rows": 4},
+    "planar-rot": {"side_m": 0.046, "rows": 4, "yaw_sweep_m": 0.061},
     "cone": {"side_m": 0.044, "grid": 3, "heights": 4},
+    "cone-rot": {"side_m": 0.044, "grid": 3, "heights": 4, "yaw_steps": 4},
 }
 PAPER = (
     "paper Table 2 (real robot): translation 5.3-10 mm, rotation 2.5e-4-0.889 rad across objects x families"
@@ -44,9 +49,10 @@ PAPER = (
 
 
 def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
-    profile = bench_profile(obj)
-    fam_cfg = dataclasses.replace(getattr(profile.collect, family), **HELD_OUT.get(family, {}))
-    profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{family: fam_cfg}))
+    profile = bench_profile(obj, with_yaw=family.endswith("-rot"))
+    field = FAMILY_FIELDS[family]
+    fam_cfg = dataclasses.replace(getattr(profile.collect, field), **HELD_OUT.get(family, {}))
+    profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{field: fam_cfg}))
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
     out = root / obj / family
@@ -71,23 +77,25 @@ def latency(model_dir: Path, repeats: int) -> dict:
     }
 
 
-def train_time(dataset: str, epochs: int, store_meta: dict, work: Path) -> dict:
-    profile = bench_profile("cube")
-    cfg = dataclasses.replace(profile.train, input_size_px=64, epochs=epochs, early_stop_patience_epochs=100)
+def train_time(dataset: str, work: Path) -> dict:
+    """The default [train] recipe (64 px) on a paper-sized dataset, run until it stops by itself."""
+    cfg = load_profile("sim").train
     t0 = time.monotonic()
     result = train_from_dirs([dataset], cfg, work / "model64")
-    per_epoch = float(np.mean([h["epoch_time_s"] for h in result.history]))
-    hist = store_meta.get("history") or store_meta.get("training", {}).get("history") or []
-    shipped_epochs = len(hist) or None
-    shipped_time = sum(h.get("epoch_time_s", 0.0) for h in hist) if hist else None
+    best = result.history[result.best_epoch - 1]
     return {
         "dataset": dataset,
+        "arch": cfg.arch,
+        "input_size_px": cfg.input_size_px,
+        "batch_size": cfg.batch_size,
+        "stopped_reason": result.stopped_reason,
         "epochs_run": result.epochs_run,
+        "best_epoch": result.best_epoch,
         "wall_s": round(time.monotonic() - t0, 1),
-        "epoch_s_64px": round(per_epoch, 2),
-        "shipped_epochs_to_stop_32px": shipped_epochs,
-        "shipped_train_s_32px": None if shipped_time is None else round(shipped_time, 1),
-        "projected_s_to_stop_64px": None if not shipped_epochs else round(per_epoch * shipped_epochs, 1),
+        "epoch_s": round(float(np.mean([h["epoch_time_s"] for h in result.history])), 2),
+        "val_translation_error_mm": round(1e3 * best["val_translation_error_m"], 2),
+        "val_rotation_error_rad": round(best["val_rotation_error_rad"], 4),
+        "val_accuracy": round(best["val_accuracy"], 3),
         "model64": str(work / "model64"),
     }
 
@@ -96,12 +104,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--models-root", default="models")
     parser.add_argument("--samples", type=int, default=400)
-    parser.add_argument("--train-dataset", default=None)
-    parser.add_argument("--epochs-64", type=int, default=2)
+    parser.add_argument("--train-dataset", default=None, help="time the default recipe to early stop")
     parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument("--only", default="", help="comma-separated families (default: every model)")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-table2-"))
-    models = ModelStore(args.models_root).list_models()
+    only = {f for f in args.only.split(",") if f}
+    models = [m for m in ModelStore(args.models_root).list_models() if not only or m["family"] in only]
     rows = []
     for m in models:
         ds = held_out_dataset(m["object"], m["family"], args.samples, work / "held_out")
@@ -110,39 +119,44 @@ def main() -> None:
             {
                 "object": m["object"],
                 "family": m["family"],
+                "arch": m["metadata"].get("arch", {}).get("name"),
                 "samples": report["samples"],
                 "t_mean_mm": 1e3 * report["translation_error_m"]["mean"],
                 "t_median_mm": 1e3 * report["translation_error_m"]["median"],
                 "r_mean_rad": report["rotation_error_rad"]["mean"],
+                "r_median_rad": report["rotation_error_rad"]["median"],
+                "accuracy": report["accuracy"],
                 "includes_training_data": report["includes_training_data"],
                 "latency": latency(Path(m["path"]), args.repeats),
             }
         )
     print(machine_line())
     print(
-        "\n| object | family | held-out samples | translation mean (mm) | median (mm) | rotation mean (rad) "
-        "| latency p50 / p99 (ms) |"
+        "\n| object | family | held-out samples | translation mean / median (mm) | rotation mean / median "
+        "(rad) | accuracy 5 mm & 5 deg | latency p50 / p99 (ms) |"
     )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         lat = r["latency"]
         print(
-            f"| {r['object']} | {r['family']} | {r['samples']} | {r['t_mean_mm']:.2f} "
-            f"| {r['t_median_mm']:.2f} | "
-            f"{r['r_mean_rad']:.4f} | {lat['p50_ms']:.2f} / {lat['p99_ms']:.2f} |"
+            f"| {r['object']} | {r['family']} | {r['samples']} "
+            f"| {r['t_mean_mm']:.2f} / {r['t_median_mm']:.2f} "
+            f"| {r['r_mean_rad']:.4f} / {r['r_median_rad']:.4f} | {100 * r['accuracy']:.1f} % "
+            f"| {lat['p50_ms']:.2f} / {lat['p99_ms']:.2f} |"
         )
     print(PAPER)
     timing = None
     if args.train_dataset:
-        cone = next((m for m in models if m["family"] == "cone"), models[0])
-        timing = train_time(args.train_dataset, args.epochs_64, cone["metadata"], work)
-        timing["latency_64px"] = latency(Path(timing["model64"]), args.repeats)
+        timing = train_time(args.train_dataset, work)
+        timing["latency"] = latency(Path(timing["model64"]), args.repeats)
+        t = timing
         print(
-            f"\ntraining at 64 px on {timing['dataset']}: {timing['epoch_s_64px']:.1f} s/epoch "
-            f"({timing['epochs_run']} epochs measured); the shipped 32 px cone model stopped after "
-            f"{timing['shipped_epochs_to_stop_32px']} epochs ({timing['shipped_train_s_32px']} s); projected "
-            f"64 px time to that stop: {timing['projected_s_to_stop_64px']} s; 64 px latency "
-            f"p50 / p99 {timing['latency_64px']['p50_ms']:.2f} / {timing['latency_64px']['p99_ms']:.2f} ms"
+            f"\ntraining {timing['arch']} at {timing['input_size_px']} px on {timing['dataset']}: "
+            f"{t['stopped_reason']} after {t['epochs_run']} epochs (best {t['best_epoch']}) in "
+            f"{timing['wall_s']:.0f} s ({timing['epoch_s']:.1f} s/epoch); best epoch val translation "
+            f"{t['val_translation_error_mm']:.2f} mm, rotation {t['val_rotation_error_rad']:.4f} rad, "
+            f"accuracy {100 * timing['val_accuracy']:.1f} %; latency p50 / p99 "
+            f"{timing['latency']['p50_ms']:.2f} / {timing['latency']['p99_ms']:.2f} ms"
         )
     print(json.dumps({"rows": rows, "training": timing}))
 

@@ -27,8 +27,9 @@ PAPER_SUCCESS = {  # Table (real robot), success rate %: object -> (no rotation,
 }
 
 
-def bench_profile(object_name: str = "cube", profile_name: str = "sim") -> Any:
-    return demo_profile(load_profile(profile_name), PRESETS["default"], object_name)
+def bench_profile(object_name: str = "cube", profile_name: str = "sim", with_yaw: bool = False) -> Any:
+    """The demo's profile (``with_yaw``: its rotation-family variant, ``demo --yaw``)."""
+    return demo_profile(load_profile(profile_name), PRESETS["default"], object_name, with_yaw=with_yaw)
 
 
 def twin_p0(profile: Any, object_name: str) -> Any:

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import os
-import re
 import socket
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from rg6_fixtures import EmulatorProcess
-from ur_fixtures import ports_free, wait_gone
+from ur_fixtures import port_free, ports_free, wait_gone, worker_index
 
 from app.sim.emulators.camera_twin import DEFAULT_CAMERA_PORT
 from app.sim.emulators.ur_launch import UREmulatorProcess
@@ -38,26 +36,11 @@ LOAD_STOPS = ("control loop watchdog", "no new robot state")
 _host_numbers = itertools.count(2)
 
 
-def _worker_index() -> int:
-    digits = re.sub(r"\D", "", os.environ.get("PYTEST_XDIST_WORKER", "gw0"))
-    return int(digits or 0) % 50
-
-
-def _port_free(host: str, port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            sock.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
 def free_contract_host() -> str:
     """A loopback address whose UR and camera ports are free, in this worker's 127.0.2xx range."""
     for _ in range(250):
-        host = f"127.0.{200 + _worker_index()}.{next(_host_numbers)}"
-        if ports_free(host) and _port_free(host, DEFAULT_CAMERA_PORT):
+        host = f"127.0.{200 + worker_index(50)}.{next(_host_numbers)}"
+        if ports_free(host) and port_free(host, DEFAULT_CAMERA_PORT):
             return host
     raise RuntimeError("no loopback address with free UR and camera ports in 127.0.2xx.2-251")
 

@@ -14,6 +14,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import pytest
+from c2f_fixtures import twin_profile, write_profile
 
 from app.config import load_profile
 from app.control.c2f_checks import LabelRange
@@ -28,18 +29,9 @@ from app.control.trials import TrialOptions, TrialRunner
 from app.hw.contracts import Cell, Frame
 from app.sim import build_twin_cell
 
-PROFILE = """
-name = "c2f-controller-test"
-kind = "sim"
-[sim]
-clock = "fast"
-[scene]
-object = "cube"
-[camera]
-width_px = 160
-height_px = 120
-[motion]
-period_s = 0.008
+PROFILE = twin_profile(
+    "c2f-controller-test",
+    """
 [controller]
 coarse_speed_mps = 0.1
 refine_speed_mps = 0.05
@@ -53,7 +45,8 @@ stale_timeout_s = 0.3
 start_height_m = 0.1
 start_offset_m = 0.02
 object_offset_m = 0.015
-"""
+""",
+)
 
 WIDE = LabelRange(np.full(3, -0.3), np.full(3, 0.3), np.pi)
 
@@ -88,9 +81,7 @@ def stage_model(family: str, predict) -> StageModel:
 
 @pytest.fixture(scope="module")
 def profile(tmp_path_factory):
-    path = tmp_path_factory.mktemp("c2f_controller") / "profile.toml"
-    path.write_text(PROFILE)
-    return load_profile(path)
+    return load_profile(write_profile(tmp_path_factory.mktemp("c2f_controller"), PROFILE))
 
 
 @pytest.fixture

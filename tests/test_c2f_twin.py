@@ -7,9 +7,7 @@ One module fixture teaches P0, collects a small cone and a small planar dataset 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import json
 import os
 
@@ -17,8 +15,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 import pytest
+from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
-from app.cli import main
 from app.config import load_profile
 from app.control.c2f_models import load_stage_model
 from app.control.c2f_scene import TwinScene, stage_errors
@@ -30,18 +28,9 @@ from app.learn.store import ModelStore
 from app.learn.train import train_from_dirs
 from app.sim import build_twin_cell
 
-PROFILE = """
-name = "c2f-twin-test"
-kind = "sim"
-[sim]
-clock = "fast"
-[scene]
-object = "cube"
-[camera]
-width_px = 160
-height_px = 120
-[motion]
-period_s = 0.008
+PROFILE = twin_profile(
+    "c2f-twin-test",
+    """
 [collect.planar]
 side_m = 0.04
 rows = 5
@@ -75,28 +64,18 @@ hold_s = 0.3
 start_height_m = 0.1
 start_offset_m = 0.025
 object_offset_m = 0.015
-"""
+""",
+)
 
 CLEAN_FAILURES = {"bad_prediction", "outside_box", "timeout", "not_held", "descent_blocked"}
-
-
-def cli(argv: list[str]) -> tuple[int, str]:
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(argv)
-    return code, out.getvalue()
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("c2f_twin")
-    path = root / "profile.toml"
-    path.write_text(PROFILE)
+    path = write_profile(root, PROFILE)
     data = str(root / "data")
-    code, out = cli(
-        ["teach", "--profile", str(path), "--object", "cube", "--from-object", "--data-root", data]
-    )
-    assert code == 0, out
+    teach_cube(path, data)
     profile = load_profile(path)
     # planar learns faster in smaller batches; the cone keeps the profile's
     settings = {"cone": profile.train, "planar": dataclasses.replace(profile.train, batch_size=8, epochs=12)}

@@ -15,7 +15,7 @@ import pytest
 
 from app.cli import main
 from app.config import load_profile
-from app.demo import PRESETS, demo_profile, ensure_twin_p0
+from app.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile, ensure_twin_p0
 from app.demo_plots import convergence_stats, min_enclosing_ball
 from app.errors import ConfigError
 
@@ -69,6 +69,40 @@ def test_tiny_demo_runs_end_to_end_and_lists_existing_files(tmp_path):
     # a second run into the same folder is refused, not overwritten
     code, stdout = cli(["demo", "--preset", "tiny", "--out", str(out), "--json"])
     assert code == 2 and "not empty" in json.loads(stdout.strip().splitlines()[-1])["error"]
+
+
+def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_path):
+    out, models_root = tmp_path / "run", tmp_path / "models"
+    argv = ["demo", "--preset", "tiny", "--yaw", "--out", str(out), "--json", "--install-models"]
+    code, stdout = cli([*argv, "--models-root", str(models_root)])
+    assert code == 0, stdout
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["with_yaw"] and set(summary["datasets"]) == {"planar-rot", "cone-rot"}
+    assert summary["yaw_settings"]["trials"]["yaw_range_deg"] == 20.0
+    for family in ("planar-rot", "cone-rot"):
+        meta = json.loads((models_root / "cube" / family / "model.json").read_text())
+        assert meta["family"] == family and meta["training"]["config"]["arch"].endswith("+yaw")
+    labels = [json.loads(line) for line in (out / "datasets" / "cube" / "cone-rot" / "labels.jsonl").open()]
+    assert max(abs(row["q_wxyz"][3]) for row in labels) > 0.05  # the yaw varies (sin(15 deg / 2) = 0.13)
+    record = json.loads((out / "trials" / "trials.jsonl").read_text().splitlines()[0])
+    assert record["yaw_range_deg"] == 20.0 and record["models"]["coarse"]["family"] == "cone-rot"
+    refine = [s for s in record["stages"] if s["name"] == "refine"]
+    assert not refine or "yaw_error_rad" in refine[0]
+    assert "yaw_error_after_refine" in summary["trials"]
+
+
+def test_the_sim_profile_has_the_settings_the_shipped_models_were_made_with():
+    """Plain ``trials`` / ``collect`` on the sim profile must match the demo that trained models/."""
+    profile = load_profile("sim")
+    mirrored = {k: v for k, v in DEMO_SETTINGS.items() if k not in ("motion", "train")}
+    mirrored |= {k: v for k, v in DEMO_YAW_SETTINGS.items() if k.startswith("collect.")}
+    mirrored["train"] = {"tool_mask": DEMO_SETTINGS["train"]["tool_mask"]}  # the twin's fingers
+    for dotted, values in mirrored.items():
+        section = profile
+        for name in dotted.split("."):
+            section = getattr(section, name)
+        for key, value in values.items():
+            assert getattr(section, key) == value, f"profiles/sim.toml [{dotted}] {key}"
 
 
 def test_the_demo_refuses_a_real_cell_profile():

@@ -11,9 +11,11 @@ from app.errors import ConfigError, DatasetError, ModelError
 from app.learn.augment import augment_batch
 from app.learn.model import build_model, count_parameters, parse_arch
 from app.learn.preprocess import (
+    Normalisation,
     compute_normalisation,
     frame_to_input,
     images_to_input,
+    mask_pixels,
     resize_images,
     translation_from_output,
     translation_to_target,
@@ -45,6 +47,34 @@ def test_frame_to_input_is_to_storage_then_the_training_path():
     torch.testing.assert_close(frame_to_input(frame, norm), expected, rtol=0, atol=0)
     with pytest.raises(ModelError, match="trained on 160x120 storage images"):
         images_to_input(frame[None], norm)
+
+
+FINGERS = (0.0, 0.7, 0.25, 1.0, 0.75, 0.7, 1.0, 1.0)  # the twin's finger rectangles
+
+
+def test_the_tool_mask_blanks_the_fingers_so_their_pixels_cannot_change_the_input():
+    images = stored_images(4)
+    norm = compute_normalisation(resize_images(images, 64), np.zeros((4, 3)), (160, 120), FINGERS)
+    assert Normalisation.from_dict(norm.to_dict()) == norm  # the mask is saved with the model
+    mask = mask_pixels(FINGERS, 64)
+    assert (
+        mask.sum() == 2 * 16 * 20 and mask[63, 0] and mask[63, 63] and not mask[63, 32] and not mask[43, 0]
+    )  # rows 44-63 (0.7 x 64 = 44.8, widened)
+    x = images_to_input(images, norm)
+    assert torch.all(x[:, :, mask] == 0.0) and torch.any(x[:, :, ~mask] != 0.0)
+    lit = images.copy()
+    lit[:, 84:, :40] = 255  # the left finger lit differently (the tool turned under a fixed light)
+    torch.testing.assert_close(images_to_input(lit, norm), x, rtol=0, atol=0)
+    seen = resize_images(images, 64)[:, :, ~mask]  # the statistics ignore the masked pixels
+    np.testing.assert_allclose(norm.image_mean, seen.mean(dim=(0, 2)).numpy(), rtol=1e-5)
+    without = compute_normalisation(resize_images(images, 64), np.zeros((4, 3)), (160, 120))
+    assert (
+        without.tool_mask == ()
+        and Normalisation.from_dict({k: v for k, v in without.to_dict().items() if k != "tool_mask"})
+        == without
+    )  # a model saved before the mask existed loads with none
+    with pytest.raises(ModelError, match="covers the whole image"):
+        compute_normalisation(resize_images(images, 64), np.zeros((4, 3)), (160, 120), (0, 0, 1, 1))
 
 
 def test_split_keeps_segments_whole():

@@ -4,6 +4,7 @@ sees exactly what training saw."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ def test_the_model_folder_records_what_made_it(data, trained):
     meta = read_metadata(result.model_dir)
     assert meta["datasets"]["content_hash"] == data.content_hash
     assert meta["datasets"]["train_samples"] + meta["datasets"]["val_samples"] == len(data)
-    assert meta["training"]["config"] == dataclasses.asdict(FAST)
+    assert meta["training"]["config"] == json.loads(json.dumps(dataclasses.asdict(FAST)))
     assert meta["training"]["best_epoch"] == result.best_epoch
     assert meta["eval"]["validation"]["samples"] == meta["datasets"]["val_samples"]
     assert (meta["object"], meta["family"]) == ("cube", "synthetic")

@@ -73,6 +73,17 @@ def test_vector_length_and_items(tmp_path):
         load_profile(write(tmp_path, '[arm]\ntcp_offset_m = [0.0, "a", 0.2]\n'))
 
 
+def test_tool_mask_rectangles(tmp_path):
+    ok = load_profile(write(tmp_path, "[train]\ntool_mask = [0, 0.7, 0.25, 1, 0.75, 0.7, 1, 1]\n"))
+    assert ok.train.tool_mask == (0.0, 0.7, 0.25, 1.0, 0.75, 0.7, 1.0, 1.0)
+    with pytest.raises(ConfigError, match="has 5 numbers: give 4 per rectangle"):
+        load_profile(write(tmp_path, "[train]\ntool_mask = [0, 0.7, 0.25, 1, 0.5]\n"))
+    with pytest.raises(ConfigError, match=r"rectangle 1 = \[0.3, 0.7, 0.2, 1.0\] is empty: x0 < x1"):
+        load_profile(write(tmp_path, "[train]\ntool_mask = [0.3, 0.7, 0.2, 1.0]\n"))
+    with pytest.raises(ConfigError, match=r"out of range: allowed \[0.0, 1.0\]"):
+        load_profile(write(tmp_path, "[train]\ntool_mask = [0, 0.7, 0.25, 1.5]\n"))
+
+
 def test_section_must_be_table(tmp_path):
     with pytest.raises(ConfigError, match="must be a table"):
         load_profile(write(tmp_path, "arm = 3\n"))
@@ -93,3 +104,21 @@ def test_unknown_profile_name_lists_choices():
 def test_missing_profile_file(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         resolve_profile_path(tmp_path / "missing.toml")
+
+
+def test_a_profile_extends_another_key_by_key(tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text('name = "base"\nkind = "sim"\n[controller]\nlift_m = 0.07\nhold_s = 0.2\n')
+    child = write(tmp_path, 'extends = "base.toml"\nname = "child"\n[controller]\nhold_s = 0.9\n')
+    profile = load_profile(child)
+    assert profile.name == "child" and profile.kind == "sim"
+    assert (profile.controller.lift_m, profile.controller.hold_s) == (0.07, 0.9)  # one key changed
+    before = profile.source_hash
+    base.write_text(base.read_text().replace("0.07", "0.06"))
+    assert load_profile(child).source_hash != before  # the base's content is part of the hash
+    base.write_text('extends = "p.toml"\n')
+    with pytest.raises(ConfigError, match="extends makes a cycle"):
+        load_profile(child)
+    with pytest.raises(ConfigError, match="must be a profile name"):
+        load_profile(write(tmp_path, "extends = 3\n"))
+    assert load_profile("emulated").controller == load_profile("sim").controller  # extends = "sim"

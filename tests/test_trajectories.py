@@ -68,6 +68,18 @@ def test_planar_rot_covers_the_yaw_range_independently_of_position():
     assert abs(np.corrcoef(points[:, 0], points[:, 3])[0, 1]) < 0.5
 
 
+def test_planar_rot_passes_over_the_same_rows_meet_each_place_at_other_yaws():
+    cfg = PROFILE.collect.planar_rot
+    yaw_max = np.radians(cfg.yaw_range_deg)
+    # passes 0 and 2 both run rows along x; the yaw wave starts at another phase on each pass
+    a, b = (sampled_offsets(tr.pass_segments("planar-rot", cfg, k, seed=0, first_id=0)) for k in (0, 2))
+    for points in (a, b):
+        assert points[:, 3].min() == pytest.approx(-yaw_max) and points[:, 3].max() == pytest.approx(yaw_max)
+    dist = np.linalg.norm(a[:, None, :2] - b[None, :, :2], axis=2)  # the same place on both passes ...
+    i, j = np.nonzero(dist < 1e-3)
+    assert len(i) > 20 and np.median(np.abs(a[i, 3] - b[j, 3])) > np.radians(5)  # ... at another yaw
+
+
 @pytest.mark.parametrize("family", ["cone", "cone-rot"])
 def test_cone_has_every_requested_height_and_approaches_p0(family):
     cfg = tr.family_config(PROFILE.collect, family)
@@ -77,7 +89,8 @@ def test_cone_has_every_requested_height_and_approaches_p0(family):
     starts = np.array([s.start for s in segments])
     heights = sorted({round(float(z), 9) for z in starts[:, 2]})
     assert np.allclose(heights, np.linspace(cfg.height_min_m, cfg.height_max_m, cfg.heights))
-    assert np.allclose(sorted({round(float(x), 9) for x in starts[:, 0]}), np.linspace(-0.05, 0.05, cfg.grid))
+    half = cfg.side_m / 2
+    assert np.allclose(sorted({round(float(x), 9) for x in starts[:, 0]}), np.linspace(-half, half, cfg.grid))
     for s in segments:
         assert np.allclose(s.end, 0.0)  # every approach ends at P0
     if family == "cone-rot":

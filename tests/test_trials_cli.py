@@ -6,8 +6,6 @@ not the grasp): their predictions are near the recorded label mean, so trials ru
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import signal
@@ -21,8 +19,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 import torch
+from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
-from app.cli import main
 from app.control.trial_log import read_trial_log, wilson_interval
 from app.learn.model import build_model, parse_arch
 from app.learn.preprocess import Normalisation
@@ -30,18 +28,9 @@ from app.learn.store import save_model
 
 REPO = Path(__file__).resolve().parents[1]
 
-PROFILE = """
-name = "trials-cli-test"
-kind = "sim"
-[sim]
-clock = "fast"
-[scene]
-object = "cube"
-[camera]
-width_px = 160
-height_px = 120
-[motion]
-period_s = 0.008
+PROFILE = twin_profile(
+    "trials-cli-test",
+    """
 [controller]
 coarse_speed_mps = 0.12
 refine_speed_mps = 0.05
@@ -56,7 +45,8 @@ hold_s = 0.2
 start_height_m = 0.08
 start_offset_m = 0.01
 object_offset_m = 0.005
-"""
+""",
+)
 
 WIDE_RANGES = {
     "t_x_m": [-0.04, 0.04],
@@ -74,21 +64,11 @@ def save_untrained(models_root: Path, family: str, t_mean_m: tuple[float, float,
     save_model(models_root / "cube" / family, net, norm, meta)
 
 
-def cli(argv: list[str]) -> tuple[int, str]:
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        code = main(argv)
-    return code, out.getvalue()
-
-
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     root = tmp_path_factory.mktemp("trials_cli")
-    profile = root / "profile.toml"
-    profile.write_text(PROFILE)
-    code, out = cli(["teach", "--profile", str(profile), "--object", "cube", "--from-object",
-                     "--data-root", str(root / "data"), "--json"])  # fmt: skip
-    assert code == 0, out
+    profile = write_profile(root, PROFILE)
+    teach_cube(profile, root / "data", "--json")
     save_untrained(root / "models", "cone", (0.0, 0.0, 0.03))
     save_untrained(root / "models", "planar", (0.0, 0.0, 0.0))
     return root, profile

@@ -7,8 +7,10 @@ import io
 import json
 import math
 
+import numpy as np
 import pytest
 
+from app.control.c2f_scene import stage_errors
 from app.control.trial_log import (
     TrialLog,
     read_trial_log,
@@ -18,6 +20,7 @@ from app.control.trial_log import (
     wilson_interval,
 )
 from app.errors import DatasetError
+from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
 
 
 def record(i: int, outcome: str, coarse_mm: float | None, refine_mm: float | None, batch: str = "b1") -> dict:
@@ -122,3 +125,27 @@ def test_markdown_and_csv_summaries_carry_the_numbers():
     assert float(rows[0]["coarse_planar_error_mm"]) == pytest.approx(4.0)
     assert rows[1]["refine_planar_error_mm"] == ""
     assert not math.isnan(float(rows[0]["duration_s"]))
+
+
+def test_stage_errors_measure_yaw_about_the_tool_axis_and_the_summary_reports_it():
+    truth = matrix_to_pose(np.eye(4) @ np.diag([1.0, -1.0, -1.0, 1.0]))  # tool pointing down
+    turned = pose_to_matrix(truth)
+    turned[:3, :3] = turned[:3, :3] @ rot_z(np.radians(3.0))
+    turned[:3, 3] += [0.003, -0.004, 0.001]
+    e = stage_errors({"final_tcp_pose_in_base": matrix_to_pose(turned).tolist()}, truth)
+    assert e["planar_error_m"] == pytest.approx(0.005) and e["height_error_m"] == pytest.approx(0.001)
+    assert e["yaw_error_rad"] == pytest.approx(np.radians(3.0))
+    assert stage_errors({}, truth)["yaw_error_rad"] is None
+    records = [record(i, "success", 4.0, 1.0) for i in range(2)]
+    records[0]["stages"][1]["yaw_error_rad"] = np.radians(-2.0)  # the size counts, not the sign
+    records[1]["stages"][1]["yaw_error_rad"] = np.radians(4.0)
+    s = summarise(records)
+    assert s["yaw_error_after_refine"] == {
+        "n": 2,
+        "mean_deg": pytest.approx(3.0),
+        "median_deg": pytest.approx(3.0),
+    }
+    assert "|yaw error| after refine (deg) | mean 3.00" in summary_markdown(s)
+    assert float(
+        next(csv.DictReader(io.StringIO(records_csv(records))))["refine_yaw_error_deg"]
+    ) == pytest.approx(-2.0)

@@ -10,6 +10,7 @@ import logging
 import numpy as np
 import pytest
 from helpers_tui import make_session, motion_job, running_app, screen_text, wait_job, widget_text
+from textual.widgets import Input, Select
 
 from app.geometry import rotvec_to_matrix, yaw_of
 from app.ui.commands import PANE_OF_ACTION, palette_entries
@@ -115,6 +116,16 @@ async def _teach(app, pilot, session, profile, tmp_path) -> None:
     assert f"P0 of {profile.scene.object} (current-pose)" in shown
     assert f"x {saved['pose_in_base'][0] * 1e3:+9.2f} mm" in shown
     assert "s ago" in shown
+    # an object taught elsewhere (another session, the CLI) shows up in the picker; picking it names it
+    other = tmp_path / "data" / "objects" / "bolt" / "p0.json"
+    other.parent.mkdir(parents=True)
+    other.write_text(json.dumps({**saved, "object": "bolt"}))
+    await pilot.pause(1.5)  # the pane re-reads the objects once a second
+    pick = app.query_one("#teach-pick", Select)
+    pick.value = "bolt"  # Select refuses a value that is not one of its options
+    await pilot.pause(0.3)
+    assert app.query_one("#teach-object", Input).value == "bolt" and app.selected_object == "bolt"
+    assert "P0 of bolt (current-pose)" in widget_text(app, "#teach-p0")
 
 
 async def _palette_jog(app, pilot, session) -> None:

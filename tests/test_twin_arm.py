@@ -12,14 +12,6 @@ import pytest
 from app.errors import PlanningError, SafetyError
 from app.geometry import matrix_to_rotvec, rotation_angle_between, rotvec_to_matrix
 from app.hw.contracts import Arm
-from app.sim import build_twin_cell
-
-
-@pytest.fixture(scope="module")
-def cell(sim_profile):
-    twin = build_twin_cell(sim_profile, image_size_px=(64, 48))
-    yield twin
-    twin.close()
 
 
 @pytest.fixture()

@@ -17,13 +17,6 @@ from app.kinematics import inverse
 from app.sim import build_twin_cell
 
 
-@pytest.fixture(scope="module")
-def cell(sim_profile):
-    twin = build_twin_cell(sim_profile, image_size_px=(64, 48))
-    yield twin
-    twin.close()
-
-
 def grasp_joints(cell, height_above_centre_m: float = 0.0) -> np.ndarray:
     """Joints that put the TCP at the object centre (tool down, home yaw)."""
     home = cell.arm.read_state()

@@ -17,13 +17,6 @@ from app.sim import OBJECT_NAMES, build_twin_cell
 from app.sim.scene_objects import OBJECTS, object_spec
 
 
-@pytest.fixture(scope="module")
-def cell(sim_profile):
-    twin = build_twin_cell(sim_profile, image_size_px=(64, 48))
-    yield twin
-    twin.close()
-
-
 def test_profile_object_choices_are_the_twin_objects():
     choices = dataclasses.fields(SceneConfig)[0].metadata["choices"]
     assert tuple(choices) == OBJECT_NAMES == ("cube", "cylinder", "prism", "bottle")

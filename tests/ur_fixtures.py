@@ -30,25 +30,29 @@ REPO_ENV = dict(os.environ, PYTHONPATH=str(REPO_ROOT))  # for `python -m app...`
 _host_numbers = itertools.count(2)
 
 
-def _worker_index() -> int:
+def worker_index(spread: int) -> int:
+    """This xdist worker's number (0 without xdist) modulo ``spread``: picks its own 127.0.x range."""
     digits = re.sub(r"\D", "", os.environ.get("PYTEST_XDIST_WORKER", "gw0"))
-    return int(digits or 0) % 100
+    return int(digits or 0) % spread
+
+
+def port_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True
 
 
 def ports_free(host: str) -> bool:
-    for port in UR_PORTS:
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                sock.bind((host, port))
-            except OSError:
-                return False
-    return True
+    return all(port_free(host, port) for port in UR_PORTS)
 
 
 def free_loopback_host() -> str:
     for _ in range(250):
-        host = f"127.0.{100 + _worker_index()}.{next(_host_numbers)}"
+        host = f"127.0.{100 + worker_index(100)}.{next(_host_numbers)}"
         if ports_free(host):
             return host
     raise RuntimeError("no loopback address with free UR ports in 127.0.1xx.2-251")

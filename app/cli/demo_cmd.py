@@ -1,11 +1,13 @@
 """``python -m app demo``: the whole method on the twin in one command.
 
-    python -m app demo [--quick] [--object cube] [--out DIR] [--install-models] [--json]
+    python -m app demo [--quick] [--yaw] [--object cube] [--out DIR] [--install-models] [--json]
 
 Teaches P0 from the object, collects the planar and cone datasets, trains both models, runs a batch of
 grasp trials and prints the success table (Wilson 95 %) with the planar errors after coarse and after
-refine. Everything goes to ./runs/demo-<timestamp>/ (or --out); ``models/`` is only written with
---install-models. Progress on stderr; with --json one summary object is the last line on stdout.
+refine. ``--yaw`` does the same with the rotation families (planar-rot, cone-rot) and objects placed
+with a random yaw, and adds the yaw error after refine. Everything goes to ./runs/demo-<timestamp>/
+(or --out); ``models/`` is only written with --install-models. Progress on stderr; with --json one
+summary object is the last line on stdout.
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_common(parser)
     parser.add_argument(
         "--quick", action="store_true", help="smaller datasets, fewer epochs and trials (~3 min)"
+    )
+    parser.add_argument(
+        "--yaw",
+        action="store_true",
+        help="the rotation families: planar-rot + cone-rot models, objects placed with a random yaw",
     )
     parser.add_argument("--object", default=None, help="scene object (default: the profile's scene.object)")
     parser.add_argument(
@@ -60,7 +67,8 @@ def _human(s: dict[str, Any]) -> str:
         )
 
     lines = [
-        f"demo ({s['preset']}) on the twin, object {s['object']}, {s['wall_s']:.0f} s",
+        f"demo ({s['preset']}{', yaw' if s.get('with_yaw') else ''}) on the twin, object {s['object']}, "
+        f"{s['wall_s']:.0f} s",
         *(["NOTE: numbers from a quick run (small datasets, few epochs and trials)"] if s["quick"] else []),
         "",
         "| trials | successes | success rate | Wilson 95 % | planar error after coarse (mm) "
@@ -69,6 +77,12 @@ def _human(s: dict[str, Any]) -> str:
         f"| {t['trials']} | {t['successes']} | {rate} | {100 * lo:.1f} - {100 * hi:.1f} % "
         f"| {mm(coarse)} | {mm(refine)} |",
     ]
+    yaw = t.get("yaw_error_after_refine") or {"n": 0}
+    if s.get("with_yaw") and yaw["n"]:
+        lines.append(
+            f"|yaw error| after refine: {yaw['mean_deg']:.2f} deg mean, {yaw['median_deg']:.2f} median "
+            f"(objects placed within +- {s['yaw_settings']['trials']['yaw_range_deg']:.0f} deg)"
+        )
     if t["failures"]:
         lines.append("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(t["failures"].items())))
     lines += [
@@ -99,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     sizes = PRESETS[name]
     if args.trials is not None:
         sizes = dataclasses.replace(sizes, trials=max(1, args.trials))
-    profile = demo_profile(load_profile(args.profile), sizes, args.object)
+    profile = demo_profile(load_profile(args.profile), sizes, args.object, with_yaw=args.yaw)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"demo-{stamp}"
     stop = threading.Event()

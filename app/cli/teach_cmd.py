@@ -19,7 +19,7 @@ from app.control.p0_store import (
     list_p0_versions,
     make_p0,
     p0_path,
-    pregrasp_pose_above,
+    p0_pose_from_object,
     save_p0,
 )
 from app.errors import ConfigError
@@ -64,18 +64,9 @@ def run(args: argparse.Namespace) -> int:
         state = cell.arm.read_state()
         extra = {}
         if args.from_object:
-            object_pose = np.asarray(cell.object_pose_in_base(), dtype=float)
-            pose = pregrasp_pose_above(
-                object_pose,
-                profile.teach.pregrasp_height_m,
-                np.radians(profile.teach.yaw_offset_deg),
-                near_tool_rot=pose_to_matrix(state.tcp_pose_in_base)[:3, :3],
-            )
+            object_pose = cell.object_pose_in_base()
+            pose, extra = p0_pose_from_object(object_pose, state.tcp_pose_in_base, profile.teach)
             _check_reachable(pose, np.asarray(state.joints_rad), profile.arm.tcp_offset_m)
-            extra = {
-                "object_pose_in_base": object_pose.tolist(),
-                "pregrasp_height_m": profile.teach.pregrasp_height_m,
-            }
         else:
             pose = np.asarray(state.tcp_pose_in_base, dtype=float)
     finally:

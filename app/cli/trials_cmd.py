@@ -48,8 +48,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="Kalman-fuse predictions over frames (default controller.fusion)",
     )  # fmt: skip
     parser.add_argument("--no-refine", action="store_true", help="grasp straight after the coarse approach")
-    parser.add_argument("--coarse-family", default=None, help="default controller.coarse_family")
-    parser.add_argument("--refine-family", default=None, help="default controller.refine_family")
+    parser.add_argument(
+        "--coarse-family", choices=("cone", "cone-rot"), default=None,
+        help="model family of the approach (default controller.coarse_family)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--refine-family", choices=("planar", "planar-rot"), default=None,
+        help="model family of the refinement (default controller.refine_family)",
+    )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.add_argument("--models-root", default="models", help="model store root (default ./models)")
     parser.set_defaults(func=run)

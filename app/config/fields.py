@@ -16,6 +16,11 @@ def vec(default: tuple, lo: float | None = None, hi: float | None = None, doc: s
     return field(default=tuple(default), metadata={"min": lo, "max": hi, "len": len(default), "doc": doc})
 
 
+def rects(doc: str = "") -> Any:
+    """Rectangles in image fractions, flat: x0, y0, x1, y1 per rectangle (any count, 0 = none)."""
+    return field(default=(), metadata={"min": 0.0, "max": 1.0, "rects": True, "doc": doc})
+
+
 def choice(default: str, choices: tuple[str, ...], doc: str = "") -> Any:
     return field(default=default, metadata={"choices": choices, "doc": doc})
 

@@ -38,21 +38,51 @@ def available_profiles() -> list[str]:
     return sorted(p.stem for p in PROFILES_DIR.glob("*.toml"))
 
 
-def profile_hash(path: Path) -> str:
-    """Content hash of the profile file (recorded in datasets and models)."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+def profile_hash(*paths: Path) -> str:
+    """Content hash of the profile file and the files it extends (recorded in datasets and models)."""
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(Path(path).read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def load_profile(name_or_path: str | Path = "sim"):
+    """A validated profile. A profile may start from another with ``extends = "sim"`` (a name, or a path
+    relative to its own file): its tables then change only the keys they name."""
     from app.config.schema import Profile
 
     path = resolve_profile_path(name_or_path)
+    raw, chain = _read_chain(path, [])
+    profile = build(Profile, raw, path, prefix="")
+    return dataclasses.replace(profile, source_path=str(path), source_hash=profile_hash(*chain))
+
+
+def _read_chain(path: Path, seen: list[Path]) -> tuple[dict[str, Any], list[Path]]:
+    """The TOML of ``path`` merged over the profiles it extends, and the files read (base first)."""
+    if path.resolve() in seen:
+        cycle = " -> ".join(str(p) for p in [*seen, path.resolve()])
+        raise ConfigError(f"{path}: extends makes a cycle ({cycle}); remove one of the extends lines")
     try:
         raw = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from exc
-    profile = build(Profile, raw, path, prefix="")
-    return dataclasses.replace(profile, source_path=str(path), source_hash=profile_hash(path))
+    base = raw.pop("extends", None)
+    if base is None:
+        return raw, [path]
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f'{path}: extends = {base!r} must be a profile name (e.g. "sim") or a .toml path')
+    is_path = base.endswith(".toml") or "/" in base
+    base_path = resolve_profile_path(path.parent / base if is_path else base)
+    base_raw, chain = _read_chain(base_path, [*seen, path.resolve()])
+    return _merge(base_raw, raw), [*chain, path]
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in top.items():
+        both_tables = isinstance(value, dict) and isinstance(base.get(key), dict)
+        out[key] = _merge(base[key], value) if both_tables else value
+    return out
 
 
 def build(cls: type, raw: dict[str, Any], path: Path, prefix: str):
@@ -95,6 +125,8 @@ def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path, key: str) ->
             raise ConfigError(f"{path}: {key} = {value!r} must have exactly {meta['len']} items")
         for v in value:
             _check_range(v, meta, path, key, value)
+        if meta.get("rects"):
+            _check_rects(value, path, key)
         return tuple(item_type(v) for v in value)
     if not _is_type(value, hint):
         raise ConfigError(
@@ -107,6 +139,21 @@ def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path, key: str) ->
         )
     _check_range(value, meta, path, key, value)
     return hint(value) if hint is float else value
+
+
+def _check_rects(value: list, path: Path, key: str) -> None:
+    if len(value) % 4:
+        raise ConfigError(
+            f"{path}: {key} = {value!r} has {len(value)} numbers: give 4 per rectangle "
+            "(x0, y0, x1, y1 as fractions of the image width and height), or [] for none"
+        )
+    for i in range(0, len(value), 4):
+        x0, y0, x1, y1 = value[i : i + 4]
+        if not (x0 < x1 and y0 < y1):
+            raise ConfigError(
+                f"{path}: {key} rectangle {i // 4 + 1} = {value[i : i + 4]!r} is empty: "
+                "x0 < x1 and y0 < y1 are needed (fractions, 0 = left/top, 1 = right/bottom)"
+            )
 
 
 def _is_type(value: Any, hint: Any) -> bool:

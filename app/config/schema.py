@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from app.config.fields import choice, num, section, text, vec
+from app.config.fields import choice, num, rects, section, text, vec
 
 
 @dataclass(frozen=True)
@@ -114,6 +114,10 @@ class TrainConfig:
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
     augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
     augment_shift_px: int = num(0, 0, 16, "random image shift up to this many input pixels, 0 = off")
+    tool_mask: tuple[float, ...] = rects(
+        "image parts that move with the camera (the gripper fingers), blanked before the network: their"
+        " shading follows the tool's turn, not the object's; x0, y0, x1, y1 fractions per rectangle"
+    )
     seed: int = num(0, 0, 2**31 - 1)
     val_fraction: float = num(0.2, 0.05, 0.5, "share of trajectory segments held out for validation")
     device: str = choice("auto", ("auto", "cpu", "cuda"), "auto: CUDA when available")

@@ -71,13 +71,16 @@ class TwinScene:
 
 
 def stage_errors(stage: dict[str, Any], true_p0_pose_in_base: np.ndarray | None) -> dict[str, float | None]:
-    """Planar (x, y) and height error of the TCP at a stage's end against the true P0 (m); None if unknown."""
+    """Planar (x, y) and height error (m) and yaw error about the tool axis (rad, signed) of the TCP at a
+    stage's end against the true P0; None if unknown."""
     pose = stage.get("final_tcp_pose_in_base") or []
     if true_p0_pose_in_base is None or len(pose) != 6:
-        return {"planar_error_m": None, "height_error_m": None}
+        return {"planar_error_m": None, "height_error_m": None, "yaw_error_rad": None}
     truth = np.asarray(true_p0_pose_in_base, dtype=float)
     tcp = np.asarray(pose, dtype=float)
+    r_truth, r_tcp = pose_to_matrix(truth)[:3, :3], pose_to_matrix(tcp)[:3, :3]
     return {
         "planar_error_m": float(np.hypot(*(tcp[:2] - truth[:2]))),
         "height_error_m": float(tcp[2] - truth[2]),
+        "yaw_error_rad": float(yaw_of(r_truth.T @ r_tcp)),
     }

@@ -224,3 +224,20 @@ def pregrasp_pose_above(
 
 def _wrap(angle: float) -> float:
     return float(np.arctan2(np.sin(angle), np.cos(angle)))
+
+
+def p0_pose_from_object(
+    object_pose_in_base: np.ndarray, tcp_pose_in_base: np.ndarray, teach: Any
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Twin only (``teach --from-object``, the demo): P0's pose above the object's true pose, at
+    ``teach.pregrasp_height_m`` and ``teach.yaw_offset_deg`` and of the two grasp yaws the one nearest the
+    current TCP's, with the fields P0 records about it (its ``extra``)."""
+    object_pose = np.asarray(object_pose_in_base, dtype=float)
+    pose = pregrasp_pose_above(
+        object_pose,
+        teach.pregrasp_height_m,
+        np.radians(teach.yaw_offset_deg),
+        near_tool_rot=pose_to_matrix(tcp_pose_in_base)[:3, :3],
+    )
+    extra = {"object_pose_in_base": object_pose.tolist(), "pregrasp_height_m": teach.pregrasp_height_m}
+    return pose, extra

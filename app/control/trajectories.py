@@ -8,7 +8,8 @@ while the arm runs a segment and moves without capturing to a segment's start wh
 
 - planar (2-DOF): a zig-zag over the square of side ``side_m`` centred on P0.
 - planar-rot (3-DOF): the same zig-zag with the yaw a triangle wave of the path length (its period
-  is not a multiple of the row length, so yaw does not follow position).
+  is not a multiple of the row length, and each pass starts the wave at another phase, so yaw does not
+  follow position).
 - cone (3-DOF): start poses on a grid over the square at several heights above P0, each followed by a
   straight approach to P0 (Johns 2021: straight lines toward the bottleneck); only approaches capture.
 - cone-rot (4-DOF): the cone with an evenly spread yaw at each start pose.
@@ -143,23 +144,30 @@ def zigzag_waypoints(side_m: float, rows: int, pass_index: int = 0) -> np.ndarra
     return np.array(points, dtype=float)
 
 
-def _add_yaw_wave(xy: np.ndarray, yaw_max_rad: float, sweep_m: float) -> np.ndarray:
-    """Insert breakpoints along the polyline so the yaw is a triangle wave of the path length."""
-    out = [np.array([*xy[0], 0.0, -yaw_max_rad])]
-    s_total, next_break = 0.0, sweep_m
+def _add_yaw_wave(xy: np.ndarray, yaw_max_rad: float, sweep_m: float, phase: float = 0.0) -> np.ndarray:
+    """Insert breakpoints along the polyline so the yaw is a triangle wave of the path length.
+
+    ``phase`` (0..1, a share of the wave's period of two sweeps) shifts where the wave starts, so passes
+    that retrace the same rows meet each place at other yaws (position x yaw is covered, not one curve).
+    """
+    s0 = 2.0 * sweep_m * (phase % 1.0)  # path length already "travelled" by the wave at the start
+    out = [np.array([*xy[0], 0.0, 0.0])]
+    s_total = 0.0
+    next_break = sweep_m - (s0 % sweep_m)  # the wave turns where (s + s0) is a multiple of sweep_m
     for a, b in itertools.pairwise(xy):
         length = float(np.linalg.norm(b - a))
         s_piece_end = s_total + length
         while next_break < s_piece_end - 1e-9:
-            p = a + (b - a) * (next_break - s_total) / length
-            out.append(np.array([*p, 0.0, 0.0]))
+            if next_break > s_total + 1e-9:
+                p = a + (b - a) * (next_break - s_total) / length
+                out.append(np.array([*p, 0.0, 0.0]))
             next_break += sweep_m
         out.append(np.array([*b, 0.0, 0.0]))
         s_total = s_piece_end
     points = np.array(out)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points[:, :2], axis=0), axis=1))])
-    phase = (s / sweep_m) % 2.0  # 0..1 rising, 1..2 falling
-    rising = np.where(phase <= 1.0, phase, 2.0 - phase)
+    wave = ((s + s0) / sweep_m) % 2.0  # 0..1 rising, 1..2 falling
+    rising = np.where(wave <= 1.0, wave, 2.0 - wave)
     points[:, 3] = yaw_max_rad * (2.0 * rising - 1.0)
     return points
 
@@ -198,7 +206,8 @@ def pass_segments(family: str, cfg: Any, pass_index: int, seed: int, first_id: i
         if family == "planar":
             points = np.column_stack([xy, np.zeros(len(xy)), np.zeros(len(xy))])
         else:
-            points = _add_yaw_wave(xy, float(np.radians(cfg.yaw_range_deg)), cfg.yaw_sweep_m)
+            yaw_max = float(np.radians(cfg.yaw_range_deg))
+            points = _add_yaw_wave(xy, yaw_max, cfg.yaw_sweep_m, _van_der_corput(pass_index + 1))
         pieces = list(itertools.pairwise(points))
     else:
         starts = cone_starts(cfg, pass_index, seed, with_yaw=family == "cone-rot")

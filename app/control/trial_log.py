@@ -147,10 +147,18 @@ def _stats_mm(values_m: Iterable[float | None]) -> dict[str, float | None]:
     return {"n": int(v.size), "mean_mm": float(v.mean()), "median_mm": float(np.median(v))}
 
 
-def _stage_error(record: dict[str, Any], stage: str) -> float | None:
+def _stats_deg(values_rad: Iterable[float | None]) -> dict[str, float | None]:
+    v = np.abs(np.array([x for x in values_rad if x is not None and math.isfinite(x)], dtype=float))
+    if v.size == 0:
+        return {"n": 0, "mean_deg": None, "median_deg": None}
+    v = np.degrees(v)
+    return {"n": int(v.size), "mean_deg": float(v.mean()), "median_deg": float(np.median(v))}
+
+
+def _stage_error(record: dict[str, Any], stage: str, key: str = "planar_error_m") -> float | None:
     for s in record.get("stages", []):
         if s.get("name") == stage:
-            return s.get("planar_error_m")
+            return s.get(key)
     return None
 
 
@@ -178,6 +186,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "cancelled": cancelled,
         "planar_error_after_coarse": _stats_mm(_stage_error(r, "coarse") for r in records),
         "planar_error_after_refine": _stats_mm(_stage_error(r, "refine") for r in records),
+        "yaw_error_after_refine": _stats_deg(_stage_error(r, "refine", "yaw_error_rad") for r in records),
     }
 
 
@@ -206,6 +215,14 @@ def summary_markdown(summary: dict[str, Any], title: str = "") -> str:
                 f"mean {_fmt(s['mean_mm'])}, median {_fmt(s['median_mm'])} (n={s['n']})",
             )
         )
+    yaw = summary.get("yaw_error_after_refine") or {"n": 0}
+    if yaw["n"]:
+        rows.append(
+            (
+                "|yaw error| after refine (deg)",
+                f"mean {_fmt(yaw['mean_deg'])}, median {_fmt(yaw['median_deg'])} (n={yaw['n']})",
+            )
+        )
     for kind, count in sorted(summary["failures"].items()):
         rows.append((f"failures: {kind}", count))
     lines = [f"## {title}", ""] if title else []
@@ -218,20 +235,26 @@ def _error_mm(stages: dict[str, dict[str, Any]], stage: str) -> str:
     return "" if value is None else f"{value * 1e3:.3f}"
 
 
+def _yaw_deg(stages: dict[str, dict[str, Any]], stage: str) -> str:
+    value = stages.get(stage, {}).get("yaw_error_rad")
+    return "" if value is None else f"{math.degrees(value):.3f}"
+
+
 def records_csv(records: Sequence[dict[str, Any]]) -> str:
     """One CSV row per trial: the columns a spreadsheet needs to redo the summary."""
     out = io.StringIO()
     writer = csv.writer(out)
     writer.writerow(
         ["trial_id", "batch_id", "outcome", "failure_kind", "failure_reason", "duration_s",
-         "coarse_planar_error_mm", "refine_planar_error_mm", "coarse_frames", "refine_frames"]
+         "coarse_planar_error_mm", "refine_planar_error_mm", "refine_yaw_error_deg", "coarse_frames",
+         "refine_frames"]
     )  # fmt: skip
     for r in records:
         stages = {s.get("name"): s for s in r.get("stages", [])}
         writer.writerow([
             r.get("trial_id"), r.get("batch_id"), r.get("outcome"), r.get("failure_kind") or "",
             r.get("failure_reason") or "", _fmt(r.get("duration_s"), 3),
-            _error_mm(stages, "coarse"), _error_mm(stages, "refine"),
+            _error_mm(stages, "coarse"), _error_mm(stages, "refine"), _yaw_deg(stages, "refine"),
             stages.get("coarse", {}).get("predictions", ""), stages.get("refine", {}).get("predictions", ""),
         ])  # fmt: skip
     return out.getvalue()

@@ -31,6 +31,18 @@ def fourcc_text(code: float) -> str:
     return "".join(chr((value >> (8 * i)) & 0xFF) for i in range(4)).strip("\0") or "?"
 
 
+def _open_capture(
+    target: int | str, failure: str, *backend_params
+) -> tuple[cv2.VideoCapture, tuple[int, int]]:
+    """An opened ``cv2.VideoCapture(target, *backend_params)`` and the frame size it reports;
+    HardwareError(``failure``) when it does not open (released first, so no half-open device stays held)."""
+    cap = cv2.VideoCapture(target, *backend_params)
+    if not cap.isOpened():
+        cap.release()
+        raise HardwareError(failure)
+    return cap, (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+
+
 class Pacer:
     """Releases one frame per period on the monotonic clock; a late consumer skips, never bursts."""
 
@@ -51,17 +63,39 @@ class Pacer:
         return not self._stop.is_set()
 
 
-class V4L2Source:
+class _CaptureSource:
+    """What the live sources (V4L2 device, HTTP stream) share: one ``cv2.VideoCapture`` that ``open()`` sets,
+    grabbed, retrieved and released as it is. A live source never ends: the grabber reopens it."""
+
+    def __init__(self, cfg: CameraConfig, description: str) -> None:
+        self.description = description
+        self.ended = False
+        self.size_px = (cfg.width_px, cfg.height_px)  # the profile's until open() reads back the real one
+        self.mode = ""
+        self._cap: cv2.VideoCapture | None = None
+
+    def grab(self) -> bool:
+        return self._cap is not None and self._cap.grab()
+
+    def retrieve(self) -> np.ndarray | None:
+        if self._cap is None:
+            return None
+        ok, image = self._cap.retrieve()
+        return image if ok else None
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class V4L2Source(_CaptureSource):
     """A USB camera through OpenCV's V4L2 backend, mode requested at open time."""
 
     def __init__(self, cfg: CameraConfig, stop: threading.Event) -> None:
         self.cfg = cfg
         self.device: int | str = int(cfg.device) if cfg.device.isdigit() else cfg.device
-        self.description = f"V4L2 camera {cfg.device}"
-        self.ended = False
-        self.size_px = (cfg.width_px, cfg.height_px)
-        self.mode = ""
-        self._cap: cv2.VideoCapture | None = None
+        super().__init__(cfg, f"V4L2 camera {cfg.device}")
 
     def open(self) -> None:
         params = [
@@ -71,15 +105,12 @@ class V4L2Source:
             cv2.CAP_PROP_FPS, round(self.cfg.fps),
             cv2.CAP_PROP_BUFFERSIZE, 1,
         ]  # fmt: skip
-        cap = cv2.VideoCapture(self.device, cv2.CAP_V4L2, params)
-        if not cap.isOpened():
-            cap.release()
-            raise HardwareError(
-                f"cannot open camera {self.cfg.device} with V4L2: check that it is plugged in "
-                f"(ls /dev/v4l/by-id), that no other program uses it, and that you are in the video group"
-            )
+        failure = (
+            f"cannot open camera {self.cfg.device} with V4L2: check that it is plugged in "
+            f"(ls /dev/v4l/by-id), that no other program uses it, and that you are in the video group"
+        )
         # The driver may substitute the nearest mode it supports: read back what we really got.
-        width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        cap, (width, height) = _open_capture(self.device, failure, cv2.CAP_V4L2, params)
         self.size_px = (width, height)
         self.mode = (
             f"{width}x{height} {fourcc_text(cap.get(cv2.CAP_PROP_FOURCC))} "
@@ -92,22 +123,8 @@ class V4L2Source:
             )  # fmt: skip
         self._cap = cap
 
-    def grab(self) -> bool:
-        return self._cap is not None and self._cap.grab()
 
-    def retrieve(self) -> np.ndarray | None:
-        if self._cap is None:
-            return None
-        ok, image = self._cap.retrieve()
-        return image if ok else None
-
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-
-
-class UrlSource:
+class UrlSource(_CaptureSource):
     """An MJPEG-over-HTTP stream through OpenCV's FFMPEG backend, with bounded open and read waits."""
 
     OPEN_TIMEOUT_MS = 3000
@@ -120,26 +137,20 @@ class UrlSource:
                 f"stream's address, e.g. 'http://127.0.0.2:8081/wrist.mjpg'"
             )
         self.url = cfg.device
-        self.description = f"camera stream {cfg.device}"
-        self.ended = False
-        self.requested_px = self.size_px = (cfg.width_px, cfg.height_px)
-        self.mode = ""
-        self._cap: cv2.VideoCapture | None = None
+        super().__init__(cfg, f"camera stream {cfg.device}")
+        self.requested_px = self.size_px
 
     def open(self) -> None:
         params = [
             cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, self.OPEN_TIMEOUT_MS,
             cv2.CAP_PROP_READ_TIMEOUT_MSEC, self.READ_TIMEOUT_MS,
         ]  # fmt: skip
-        cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG, params)
-        if not cap.isOpened():
-            cap.release()
-            raise HardwareError(
-                f"cannot open the camera stream {self.url} within {self.OPEN_TIMEOUT_MS / 1000:g} s: check "
-                f"that the camera (or `python -m app emulate ur`, which serves the twin's) is running and "
-                f"that camera.device is its URL"
-            )
-        width, height = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        failure = (
+            f"cannot open the camera stream {self.url} within {self.OPEN_TIMEOUT_MS / 1000:g} s: check "
+            f"that the camera (or `python -m app emulate ur`, which serves the twin's) is running and "
+            f"that camera.device is its URL"
+        )
+        cap, (width, height) = _open_capture(self.url, failure, cv2.CAP_FFMPEG, params)
         self.size_px = (width, height)
         self.mode = f"{width}x{height} {fourcc_text(cap.get(cv2.CAP_PROP_FOURCC))} over HTTP"
         if self.size_px != self.requested_px:
@@ -147,47 +158,55 @@ class UrlSource:
                         *self.requested_px)  # fmt: skip
         self._cap = cap
 
-    def grab(self) -> bool:
-        return self._cap is not None and self._cap.grab()
 
-    def retrieve(self) -> np.ndarray | None:
-        if self._cap is None:
-            return None
-        ok, image = self._cap.retrieve()
-        return image if ok else None
+class _PacedFileSource:
+    """What the file sources share: frames paced at ``camera.fps`` like a camera's frame clock, optional
+    looping, and ``retrieve()`` handing back the image the last grab read. A subclass says whether it is
+    open and reads the next image (setting ``_image`` and, at the end of a non-looping source, ``ended``)."""
 
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
-
-
-class VideoFileSource:
-    """A video file replayed at ``camera.fps`` (not the file's own rate), optionally looping."""
-
-    def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool) -> None:
+    def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool, kind: str) -> None:
         self.path = Path(cfg.device)
         self.loop = loop
-        self.description = f"video file {self.path}"
+        self.description = f"{kind} {self.path}"
         self.ended = False
         self.size_px = (cfg.width_px, cfg.height_px)
         self.mode = ""
         self._pacer = Pacer(cfg.fps, stop)
-        self._cap: cv2.VideoCapture | None = None
         self._image: np.ndarray | None = None
 
+    def grab(self) -> bool:
+        # the pacer waits last: a closed or finished source fails at once instead of after a frame period
+        if self.ended or not self._is_open() or not self._pacer.wait():
+            return False
+        return self._read_next()
+
+    def retrieve(self) -> np.ndarray | None:
+        return self._image
+
+    def _is_open(self) -> bool:
+        raise NotImplementedError
+
+    def _read_next(self) -> bool:
+        raise NotImplementedError
+
+
+class VideoFileSource(_PacedFileSource):
+    """A video file replayed at ``camera.fps`` (not the file's own rate), optionally looping."""
+
+    def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool) -> None:
+        super().__init__(cfg, stop, loop, "video file")
+        self._cap: cv2.VideoCapture | None = None
+
     def open(self) -> None:
-        cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            cap.release()
-            raise HardwareError(f"cannot open the video file {self.path}: check camera.device and the codec")
-        self.size_px = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        failure = f"cannot open the video file {self.path}: check camera.device and the codec"
+        cap, self.size_px = _open_capture(str(self.path), failure)
         self.mode = f"{self.size_px[0]}x{self.size_px[1]} file at {1.0 / self._pacer.period_s:g} fps"
         self._cap, self.ended = cap, False
 
-    def grab(self) -> bool:
-        if self._cap is None or self.ended or not self._pacer.wait():
-            return False
+    def _is_open(self) -> bool:
+        return self._cap is not None
+
+    def _read_next(self) -> bool:
         ok, image = self._cap.read()
         if not ok and self.loop:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
@@ -199,29 +218,19 @@ class VideoFileSource:
         self._image = image
         return True
 
-    def retrieve(self) -> np.ndarray | None:
-        return self._image
-
     def close(self) -> None:
         if self._cap is not None:
             self._cap.release()
             self._cap = None
 
 
-class ImageFolderSource:
+class ImageFolderSource(_PacedFileSource):
     """The images of a folder in name order, at ``camera.fps``; an unreadable file is a failed grab."""
 
     def __init__(self, cfg: CameraConfig, stop: threading.Event, loop: bool) -> None:
-        self.path = Path(cfg.device)
-        self.loop = loop
-        self.description = f"image folder {self.path}"
-        self.ended = False
-        self.size_px = (cfg.width_px, cfg.height_px)
-        self.mode = ""
-        self._pacer = Pacer(cfg.fps, stop)
+        super().__init__(cfg, stop, loop, "image folder")
         self._files: list[Path] = []
         self._index = 0
-        self._image: np.ndarray | None = None
 
     def open(self) -> None:
         if not self.path.is_dir():
@@ -238,9 +247,10 @@ class ImageFolderSource:
         )
         self._files, self._index, self.ended = files, 0, False
 
-    def grab(self) -> bool:
-        if self.ended or not self._files or not self._pacer.wait():
-            return False
+    def _is_open(self) -> bool:
+        return bool(self._files)
+
+    def _read_next(self) -> bool:
         if self._index >= len(self._files):
             if not self.loop:
                 self.ended = True
@@ -250,9 +260,6 @@ class ImageFolderSource:
         self._index += 1
         self._image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         return self._image is not None
-
-    def retrieve(self) -> np.ndarray | None:
-        return self._image
 
     def close(self) -> None:
         self._files = []

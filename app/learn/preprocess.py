@@ -3,7 +3,8 @@
 Training, evaluation and inference all call these functions, so they can never drift apart:
 raw camera frame --``app.dataset.imageproc.to_storage``--> storage image (160x120 uint8 RGB)
 --area resize to S x S (aspect squashed, nothing cropped)--> float [0, 1]
---per-channel (x - mean) / std with statistics of the training set--> network tensor.
+--per-channel (x - mean) / std with statistics of the training set--> network tensor, where the
+optional tool mask (image rectangles fixed to the camera: the gripper fingers) is set to 0, the mean.
 Translations are learned as ``(t - t_mean_m) / t_scale_m`` with one isotropic scale (the RMS spread of
 the training labels), so the network's error geometry stays Euclidean.
 """
@@ -34,9 +35,11 @@ class Normalisation:
     image_std: tuple[float, float, float]
     t_mean_m: tuple[float, float, float]
     t_scale_m: float
+    tool_mask: tuple[float, ...] = ()  # x0, y0, x1, y1 image fractions per rectangle ([train] tool_mask)
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "tool_mask": list(self.tool_mask),
             "input_size_px": self.input_size_px,
             "storage_size_px": list(self.storage_size_px),
             "image_mean": list(self.image_mean),
@@ -54,7 +57,20 @@ class Normalisation:
             image_std=tuple(float(v) for v in data["image_std"]),
             t_mean_m=tuple(float(v) for v in data["t_mean_m"]),
             t_scale_m=float(data["t_scale_m"]),
+            tool_mask=tuple(float(v) for v in data.get("tool_mask", ())),  # models made before: none
         )
+
+
+def mask_pixels(tool_mask: tuple[float, ...], input_size_px: int) -> torch.Tensor:
+    """(S, S) bool, True where the tool mask covers the network input (every pixel a rectangle touches)."""
+    size = input_size_px
+    mask = torch.zeros((size, size), dtype=torch.bool)
+    for i in range(0, len(tool_mask) - 3, 4):
+        x0, y0, x1, y1 = tool_mask[i : i + 4]
+        c0, r0 = int(np.floor(x0 * size)), int(np.floor(y0 * size))
+        c1, r1 = int(np.ceil(x1 * size)), int(np.ceil(y1 * size))
+        mask[r0:r1, c0:c1] = True
+    return mask
 
 
 def resize_images(images_rgb: np.ndarray, input_size_px: int) -> torch.Tensor:
@@ -71,11 +87,17 @@ def resize_images(images_rgb: np.ndarray, input_size_px: int) -> torch.Tensor:
 
 
 def compute_normalisation(
-    resized: torch.Tensor, t_xyz_m: np.ndarray, storage_size_px: tuple[int, int]
+    resized: torch.Tensor,
+    t_xyz_m: np.ndarray,
+    storage_size_px: tuple[int, int],
+    tool_mask: tuple[float, ...] = (),
 ) -> Normalisation:
-    """Statistics of the *training* split (never the validation split)."""
-    mean = resized.mean(dim=(0, 2, 3)).double()
-    std = resized.std(dim=(0, 2, 3)).double().clamp_min(1e-3)  # a flat channel must not divide by 0
+    """Statistics of the *training* split (never the validation split), over the unmasked pixels."""
+    seen = resized[:, :, ~mask_pixels(tool_mask, int(resized.shape[-1]))]  # (N, 3, pixels)
+    if seen.shape[-1] == 0:
+        raise ModelError(f"train.tool_mask {list(tool_mask)} covers the whole image: mask only the fingers")
+    mean = seen.mean(dim=(0, 2)).double()
+    std = seen.std(dim=(0, 2)).double().clamp_min(1e-3)  # a flat channel must not divide by 0
     t = np.asarray(t_xyz_m, dtype=np.float64)
     t_mean = t.mean(axis=0)
     t_scale = float(np.sqrt(np.mean(np.sum((t - t_mean) ** 2, axis=1)) / 3.0))
@@ -86,13 +108,17 @@ def compute_normalisation(
         image_std=tuple(float(v) for v in std),
         t_mean_m=tuple(float(v) for v in t_mean),
         t_scale_m=max(t_scale, 1e-4),  # a constant-label set still gets a usable scale
+        tool_mask=tuple(float(v) for v in tool_mask),
     )
 
 
 def normalise_inplace(resized: torch.Tensor, norm: Normalisation) -> torch.Tensor:
     mean = torch.tensor(norm.image_mean, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
     std = torch.tensor(norm.image_std, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
-    return resized.sub_(mean).div_(std)
+    resized.sub_(mean).div_(std)
+    if norm.tool_mask:
+        resized[:, :, mask_pixels(norm.tool_mask, int(resized.shape[-1])).to(resized.device)] = 0.0
+    return resized
 
 
 def images_to_input(images_rgb: np.ndarray, norm: Normalisation) -> torch.Tensor:
@@ -127,6 +153,7 @@ __all__ = [
     "compute_normalisation",
     "frame_to_input",
     "images_to_input",
+    "mask_pixels",
     "outputs_to_pose",
     "resize_images",
     "translation_from_output",

@@ -151,7 +151,9 @@ def train_model(
     threads = cpu_threads(cfg.cpu_threads)
     with deterministic_torch(threads):
         torch.manual_seed(cfg.seed)
-        prep = prepare(data, spec.input_size_px, spec.rotation, cfg.val_fraction, cfg.seed, device)
+        prep = prepare(
+            data, spec.input_size_px, spec.rotation, cfg.val_fraction, cfg.seed, device, cfg.tool_mask
+        )
         net = build_model(spec).to(device)
         init_output_bias(net, prep.train_rot.mean(dim=0))
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)

@@ -70,7 +70,13 @@ class PreparedData:
 
 
 def prepare(
-    data: Any, input_size_px: int, rotation: str, val_fraction: float, seed: int, device: str
+    data: Any,
+    input_size_px: int,
+    rotation: str,
+    val_fraction: float,
+    seed: int,
+    device: str,
+    tool_mask: tuple[float, ...] = (),
 ) -> PreparedData:
     """Split ``data`` (app.dataset TrainingData), resize once, compute statistics on the train side."""
     if len(data.images) == 0:
@@ -81,7 +87,7 @@ def prepare(
     height, width = data.images.shape[1:3]
     tr = torch.from_numpy(train_idx)
     va = torch.from_numpy(val_idx)
-    norm = compute_normalisation(resized[tr], data.t_xyz_m[train_idx], (width, height))
+    norm = compute_normalisation(resized[tr], data.t_xyz_m[train_idx], (width, height), tool_mask)
 
     def targets(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         t = torch.from_numpy(translation_to_target(data.t_xyz_m[idx], norm)).float()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import math
 from dataclasses import dataclass, field
@@ -144,7 +145,8 @@ def _check_same_run(path: Path, state: dict[str, Any], cfg: TrainConfig, content
             f"{path} was trained on other data (content hash {str(state.get('content_hash'))[:12]}..., "
             f"now {content_hash[:12]}...); resume with the same --dataset folders or start afresh"
         )
-    old, new = state.get("config", {}), dataclasses.asdict(cfg)
+    old = {"tool_mask": [], **state.get("config", {})}  # checkpoints made before the tool mask existed
+    new = json.loads(json.dumps(dataclasses.asdict(cfg)))  # as stored: tuples become lists
     changed = [k for k in new if k not in RESUMABLE_CHANGES and old.get(k) != new[k]]
     if changed:
         k = changed[0]

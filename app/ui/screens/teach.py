@@ -1,5 +1,5 @@
-"""Teach pane: choose or name an object, save P0 from the current pose, set grasp depth and opening,
-and see the saved P0 and how old it is."""
+"""Teach pane: pick a known object or name a new one, save P0 from the current pose, set grasp depth
+and opening, and see the saved P0 and how old it is."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 from textual.app import ComposeResult
 from textual.containers import Horizontal
-from textual.widgets import Button, Input, Label, Static
+from textual.widgets import Button, Input, Label, Select, Static
 
 from app.ui import workflows
 from app.ui.messages import JobEnded
@@ -42,7 +42,8 @@ class TeachPane(Pane):
         default_object = self.app.selected_object
         with Horizontal(classes="row"):
             yield Label("object", classes="label")
-            yield Input(default_object, id="teach-object", placeholder="object name")
+            yield Input(default_object, id="teach-object", placeholder="new object name")
+            yield Select([], prompt="known objects", id="teach-pick")
             yield Label("grasp depth m", classes="label")
             yield Input(f"{s.profile.teach.grasp_depth_m:g}", id="teach-depth", type="number")
             yield Label("opening mm", classes="label")
@@ -70,6 +71,21 @@ class TeachPane(Pane):
         if event.input.id == "teach-object":
             self.app.selected_object = self.object_name
             self.show_p0()
+
+    def on_select_changed(self, event: Select.Changed) -> None:
+        if event.select.id == "teach-pick" and event.value is not Select.NULL:
+            self.query_one("#teach-object", Input).value = str(event.value)  # -> on_input_changed
+
+    def show_known(self, known: list[str]) -> None:
+        """The picker lists the objects with a P0 (and the twin's); rebuilt only when that changes."""
+        if known == getattr(self, "_known", None):
+            return
+        self._known = known
+        pick = self.query_one("#teach-pick", Select)
+        with self.prevent(Select.Changed):
+            pick.set_options([(name, name) for name in known])
+            if self.object_name in known:
+                pick.value = self.object_name
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "teach-save":
@@ -103,6 +119,7 @@ class TeachPane(Pane):
         except Exception as exc:  # a bad name or a damaged file: say so instead of crashing the pane
             self.show_text("#teach-p0", f"P0 of {name!r}: {exc}")
             return
+        self.show_known(known)
         self.show_text("#teach-objects", f"objects: {', '.join(known) or 'none yet'}")
         if p0 is None:
             self.show_text("#teach-p0", f"no P0 saved for {name!r} yet")
