@@ -5,7 +5,9 @@ and the TUI call it); ``progress(text)`` gets one line per step. Nothing goes to
 ``install_models_root`` is given. The demo runs the profile with :data:`DEMO_SETTINGS` on top: a
 smaller data region, faster capture speeds and the training recipe that learns in minutes on a CPU
 (coordconv + batch norm, 32 px input, Adam at 1e-3, one torch thread); the shipped models under
-``models/`` were trained this way (``python -m app demo --install-models``).
+``models/`` were trained this way (``python -m app demo --install-models``). ``with_yaw`` (``demo
+--yaw``) adds :data:`DEMO_YAW_SETTINGS`: the rotation families planar-rot / cone-rot, the yaw head, the
+finger mask, objects placed with a random yaw.
 """
 
 from __future__ import annotations
@@ -50,7 +52,8 @@ class DemoSizes:
     early_stop_patience_epochs: int = 6
     planar_rot_samples: int = 0  # the --yaw variant's datasets (0: as many as planar / cone)
     cone_rot_samples: int = 0
-    rot_epochs: int = 0  # the --yaw variant's epoch cap (0: epochs); the yaw keeps improving longer
+    rot_epochs: int = 0  # the --yaw variant's epoch cap and patience (0: as the plain families');
+    rot_patience_epochs: int = 0  # the yaw keeps improving longer, and its validation loss is noisier
 
     def samples(self, family: str) -> int:
         """Dataset size of a family (planar, planar-rot, cone, cone-rot)."""
@@ -62,7 +65,7 @@ class DemoSizes:
 PRESETS = {
     "default": DemoSizes(
         "default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50,
-        planar_rot_samples=2000, cone_rot_samples=2850, rot_epochs=40,
+        planar_rot_samples=4000, cone_rot_samples=5700, rot_epochs=40, rot_patience_epochs=10,
     ),
     "quick": DemoSizes(
         "quick", planar_samples=300, cone_samples=480, epochs=10, trials=10,
@@ -74,7 +77,7 @@ PRESETS = {
 # The twin's gripper fingers in the wrist image (x0, y0, x1, y1 fractions; measured at 100 mm opening:
 # x 0-0.22 and 0.78-0.99, y 0.70-0.99). Blanked for the network: under the world-fixed light their
 # shading turns with the tool, a yaw cue that is absent when the object turns instead
-# (bench/bench_yaw_transfer.py).
+# (bench/bench_yaw_transfer.py). The plain families do without: a translation does not change it.
 TWIN_FINGERS = (0.0, 0.68, 0.24, 1.0, 0.76, 0.68, 1.0, 1.0)
 
 # section -> field -> value, applied over the profile (recorded in the summary)
@@ -90,7 +93,6 @@ DEMO_SETTINGS: dict[str, dict[str, Any]] = {
         "speed_mps": 0.15,
     },
     "train": {
-        "tool_mask": TWIN_FINGERS,
         "batch_size": 16,
         "lr": 1e-3,
         "arch": "paper+coordconv+bn",
@@ -122,7 +124,7 @@ DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
     "trials": {"yaw_range_deg": 20.0},
-    "train": {"arch": "paper+coordconv+bn+yaw"},
+    "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
 }  # fmt: skip
 
 
@@ -147,10 +149,10 @@ def demo_profile(
         profile = _replace_path(profile, dotted, values)
     for family, section in FAMILY_FIELDS.items():
         profile = _replace_path(profile, f"collect.{section}", {"samples": sizes.samples(family)})
-    epochs = (sizes.rot_epochs or sizes.epochs) if with_yaw else sizes.epochs
-    profile = _replace_path(
-        profile, "train", {"epochs": epochs, "early_stop_patience_epochs": sizes.early_stop_patience_epochs}
-    )
+    epochs, patience = sizes.epochs, sizes.early_stop_patience_epochs
+    if with_yaw:
+        epochs, patience = sizes.rot_epochs or epochs, sizes.rot_patience_epochs or patience
+    profile = _replace_path(profile, "train", {"epochs": epochs, "early_stop_patience_epochs": patience})
     if object_name:
         profile = _replace_path(profile, "scene", {"object": object_name})
     return profile

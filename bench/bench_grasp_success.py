@@ -1,13 +1,14 @@
 """Grasp success per object x condition on the twin, and the ablations, next to the paper's table.
 
     python bench/bench_grasp_success.py [--objects cube] [--n 50] [--conditions 0,30]
-                                        [--ablation] [--models-root models] [--seed 0]
+                                        [--ablation] [--models-root models] [--seed 0] [--rot]
 
 Each (object, yaw range) cell is a batch of ``--n`` trials (the paper's protocol, ``app.control.trials``)
 with the object's models of the store. ``--ablation`` adds, on the same seeds (trial i draws its start
 and placement from (seed, i) alone, so every variant sees the same scenes), single-frame vs Kalman-
-fused control and coarse-only vs coarse + refine, with the ratios. Prints markdown tables and a JSON
-line; the trial logs go to a scratch folder (printed).
+fused control and coarse-only vs coarse + refine, with the ratios. ``--rot`` servos with the rotation
+families (cone-rot, planar-rot: the profile of ``demo --yaw``), so the tool turns to the object.
+Prints markdown tables and a JSON line; the trial logs go to a scratch folder (printed).
 """
 
 from __future__ import annotations
@@ -32,11 +33,20 @@ VARIANTS = {  # name -> (fusion, refine)
 
 
 def batch(
-    obj: str, n: int, yaw: float, fusion: bool, refine: bool, seed: int, logs: Path, models: str
+    obj: str,
+    n: int,
+    yaw: float,
+    fusion: bool,
+    refine: bool,
+    seed: int,
+    logs: Path,
+    models: str,
+    rot: bool = False,
 ) -> dict:
-    profile = bench_profile(obj)
+    profile = bench_profile(obj, with_yaw=rot)
     p0 = twin_p0(profile, obj)
     tag = f"{obj}-yaw{yaw:g}-{'fused' if fusion else 'single'}-{'refine' if refine else 'coarse'}"
+    tag += "-rot" if rot else ""
     options = TrialOptions(n=n, seed=seed, yaw_range_deg=yaw, fusion=fusion, refine=refine)
     t0 = time.monotonic()
     records = run_trials(profile, p0, Path(models), logs / f"{tag}.jsonl", options)
@@ -57,6 +67,11 @@ def mm(s: dict, stage: str) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
+def yaw_deg(s: dict) -> str:
+    v = (s.get("yaw_error_after_refine") or {}).get("mean_deg")
+    return "-" if v is None else f"{v:.2f}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--objects", default="cube")
@@ -65,26 +80,32 @@ def main() -> None:
     parser.add_argument("--ablation", action="store_true")
     parser.add_argument("--models-root", default="models")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rot", action="store_true", help="servo with the cone-rot / planar-rot models")
     args = parser.parse_args()
     logs = Path(tempfile.mkdtemp(prefix="bench-trials-"))
     print(f"trial logs in {logs}", flush=True)
     objects = args.objects.split(",")
     yaws = [float(c) for c in args.conditions.split(",")]
     table = {
-        o: {y: batch(o, args.n, y, False, True, args.seed, logs, args.models_root) for y in yaws}
+        o: {y: batch(o, args.n, y, False, True, args.seed, logs, args.models_root, args.rot) for y in yaws}
         for o in objects
     }
     print(machine_line())
     print(
-        "\n| object | yaw range | twin success (Wilson 95 %) | paper (real robot) | coarse mm | refine mm |"
+        "\n| object | yaw range | models | twin success (Wilson 95 %) | paper (real robot) | coarse mm "
+        "| refine mm | refine abs(yaw) deg |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
+    families = "cone-rot + planar-rot" if args.rot else "cone + planar"
     for o in objects:
         for y in yaws:
             paper = PAPER_SUCCESS.get(o)
             ref = "-" if paper is None else f"{paper[0 if y == 0 else 1]} %"
             s = table[o][y]
-            print(f"| {o} | +-{y:g} deg | {fmt_rate(s)} | {ref} | {mm(s, 'coarse')} | {mm(s, 'refine')} |")
+            print(
+                f"| {o} | +-{y:g} deg | {families} | {fmt_rate(s)} | {ref} | {mm(s, 'coarse')} "
+                f"| {mm(s, 'refine')} | {yaw_deg(s)} |"
+            )
     ablation = {}
     if args.ablation:
         for o in objects:

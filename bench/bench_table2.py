@@ -66,7 +66,9 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
     return out
 
 
-def latency(model_dir: Path, repeats: int) -> dict:
+def latency(model_dir: Path, repeats: int) -> dict | None:
+    if repeats <= 0:  # --repeats 0: accuracy only (e.g. while another job loads the CPU)
+        return None
     torch.set_num_threads(1)
     corrector = PoseCorrector(load_model(model_dir))
     frame = np.random.default_rng(0).integers(0, 255, size=(480, 640, 3), dtype=np.uint8)
@@ -137,7 +139,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
-        lat = r["latency"]
+        lat = r["latency"] or {"p50_ms": float("nan"), "p99_ms": float("nan")}
         print(
             f"| {r['object']} | {r['family']} | {r['samples']} "
             f"| {r['t_mean_mm']:.2f} / {r['t_median_mm']:.2f} "
@@ -148,7 +150,7 @@ def main() -> None:
     timing = None
     if args.train_dataset:
         timing = train_time(args.train_dataset, work)
-        timing["latency"] = latency(Path(timing["model64"]), args.repeats)
+        timing["latency"] = latency(Path(timing["model64"]), max(args.repeats, 1))
         t = timing
         print(
             f"\ntraining {timing['arch']} at {timing['input_size_px']} px on {timing['dataset']}: "

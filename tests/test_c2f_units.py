@@ -131,8 +131,9 @@ def test_coarse_policy_never_targets_below_the_safety_height(profile):
     target = policy.command(pose([-0.44, -0.1, 0.05], yaw=0.3), start)
     assert target[2] == pytest.approx(profile.controller.safety_height_m)
     assert np.allclose(pose_to_matrix(target)[:3, :3], pose_to_matrix(start)[:3, :3])  # no yaw model: no turn
-    assert policy.converged(np.array([0.01, 0.0, 0.007]), np.array([1.0, 0, 0, 0]), start) == "converged"
-    assert policy.converged(np.array([0.0, 0.0, 0.009]), np.array([1.0, 0, 0, 0]), start) is None
+    tol = profile.controller.coarse_dz_tolerance_m
+    assert policy.converged(np.array([0.01, 0.0, 0.9 * tol]), np.array([1.0, 0, 0, 0]), start) == "converged"
+    assert policy.converged(np.array([0.0, 0.0, 1.1 * tol]), np.array([1.0, 0, 0, 0]), start) is None
     assert policy.reached(pose([0, 0, profile.controller.safety_height_m])) == "safety_height"
 
 

@@ -96,7 +96,7 @@ def test_the_sim_profile_has_the_settings_the_shipped_models_were_made_with():
     profile = load_profile("sim")
     mirrored = {k: v for k, v in DEMO_SETTINGS.items() if k not in ("motion", "train")}
     mirrored |= {k: v for k, v in DEMO_YAW_SETTINGS.items() if k.startswith("collect.")}
-    mirrored["train"] = {"tool_mask": DEMO_SETTINGS["train"]["tool_mask"]}  # the twin's fingers
+    mirrored["train"] = {"tool_mask": DEMO_YAW_SETTINGS["train"]["tool_mask"]}  # the twin's fingers
     for dotted, values in mirrored.items():
         section = profile
         for name in dotted.split("."):

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-from pathlib import Path
 
 import pytest
 from helpers_tui import make_session, motion_job, running_app, wait_job, widget_text
@@ -43,7 +42,7 @@ def _tiny_models(tmp_path, profile) -> None:
 
 def test_one_trial_shows_in_the_table(sim_profile, tmp_path):
     path = tmp_path / "sim_short.toml"
-    path.write_text(Path(sim_profile.source_path).read_text() + PROFILE_EXTRA)
+    path.write_text(f'extends = "{sim_profile.source_path}"\n' + PROFILE_EXTRA)
     profile = load_profile(path)
     _tiny_models(tmp_path, profile)
     asyncio.run(_one_trial(profile, tmp_path))

@@ -16,6 +16,7 @@ from app.cli.output import add_common, emit
 from app.config import load_profile
 from app.control.p0_store import (
     DEFAULT_DATA_ROOT,
+    check_reachable,
     list_p0_versions,
     make_p0,
     p0_path,
@@ -23,8 +24,6 @@ from app.control.p0_store import (
     save_p0,
 )
 from app.errors import ConfigError
-from app.geometry import invert, pose_to_matrix
-from app.kinematics import inverse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -46,12 +45,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _check_reachable(pose: np.ndarray, joints: np.ndarray, tcp_offset_m) -> None:
-    t_flange_tcp = np.eye(4)
-    t_flange_tcp[:3, 3] = tcp_offset_m
-    inverse(pose_to_matrix(pose) @ invert(t_flange_tcp), joints)  # raises PlanningError with the reason
-
-
 def run(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
     if args.from_object and profile.kind != "sim":
@@ -66,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         if args.from_object:
             object_pose = cell.object_pose_in_base()
             pose, extra = p0_pose_from_object(object_pose, state.tcp_pose_in_base, profile.teach)
-            _check_reachable(pose, np.asarray(state.joints_rad), profile.arm.tcp_offset_m)
+            check_reachable(pose, state.joints_rad, profile.arm.tcp_offset_m)
         else:
             pose = np.asarray(state.tcp_pose_in_base, dtype=float)
     finally:

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from app.errors import ConfigError, DatasetError
-from app.geometry import matrix_to_pose, pose_to_matrix, rot_z, yaw_of
+from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
+from app.kinematics import inverse
 
 log = logging.getLogger(__name__)
 
@@ -241,3 +242,10 @@ def p0_pose_from_object(
     )
     extra = {"object_pose_in_base": object_pose.tolist(), "pregrasp_height_m": teach.pregrasp_height_m}
     return pose, extra
+
+
+def check_reachable(pose_in_base: np.ndarray, joints_rad: np.ndarray, tcp_offset_m: Any) -> None:
+    """Raise PlanningError (with the reason) when the arm cannot reach the TCP pose from ``joints_rad``."""
+    t_flange_tcp = np.eye(4)
+    t_flange_tcp[:3, 3] = tcp_offset_m
+    inverse(pose_to_matrix(pose_in_base) @ invert(t_flange_tcp), np.asarray(joints_rad, dtype=float))

@@ -18,13 +18,20 @@ import numpy as np
 
 from app.control.collect import CollectResult, collect
 from app.control.collect_run import open_writer, read_run_meta, resume_writer
-from app.control.p0_store import P0, load_p0, make_p0, p0_path, pregrasp_pose_above, read_p0_file, save_p0
+from app.control.p0_store import (
+    P0,
+    check_reachable,
+    load_p0,
+    make_p0,
+    p0_path,
+    p0_pose_from_object,
+    read_p0_file,
+    save_p0,
+)
 from app.control.trajectories import family_config
 from app.dataset import CheckReport, check_dataset, load_for_training
 from app.dataset.format import read_meta
 from app.errors import AppError, ConfigError, DatasetError
-from app.geometry import invert, pose_to_matrix
-from app.kinematics import inverse
 
 log = logging.getLogger(__name__)
 
@@ -57,16 +64,9 @@ def save_p0_here(
         extra: dict[str, Any] = {}
         pose = np.asarray(state.tcp_pose_in_base, dtype=float)
         if from_object:
-            object_pose = np.asarray(session.twin.object_pose_in_base(), dtype=float)
-            pose = pregrasp_pose_above(
-                object_pose, profile.teach.pregrasp_height_m, np.radians(profile.teach.yaw_offset_deg),
-                near_tool_rot=pose_to_matrix(state.tcp_pose_in_base)[:3, :3],
-            )  # fmt: skip
-            _check_reachable(pose, np.asarray(state.joints_rad), profile.arm.tcp_offset_m)
-            extra = {
-                "object_pose_in_base": object_pose.tolist(),
-                "pregrasp_height_m": profile.teach.pregrasp_height_m,
-            }
+            object_pose = session.twin.object_pose_in_base()
+            pose, extra = p0_pose_from_object(object_pose, state.tcp_pose_in_base, profile.teach)
+            check_reachable(pose, state.joints_rad, profile.arm.tcp_offset_m)
         p0 = make_p0(
             object_name, pose, float(grasp_depth_m), float(open_mm),
             method="from-object" if from_object else "current-pose",
@@ -76,12 +76,6 @@ def save_p0_here(
         path = save_p0(session.data_root, p0)
         job.result = (p0, path)
         return p0, path
-
-
-def _check_reachable(pose: np.ndarray, joints: np.ndarray, tcp_offset_m: Any) -> None:
-    t_flange_tcp = np.eye(4)
-    t_flange_tcp[:3, 3] = tcp_offset_m
-    inverse(pose_to_matrix(pose) @ invert(t_flange_tcp), joints)  # PlanningError with the reason
 
 
 # --- Doctor -------------------------------------------------------------------------------------------
