@@ -6,6 +6,7 @@
   with the cell's ``MonotonicClock`` (the clock the drivers stamp states and frames with). A device that
   does not connect raises an error naming the device and its address, after closing what was opened.
 
+``profile_for_object(profile, name)`` makes the twin show the object a command names.
 Front ends that want each link separately (the TUI, the doctor) call ``connect_device(profile, name)``.
 Drivers are imported on use, so building the twin never loads ur_rtde or pymodbus.
 """
@@ -13,6 +14,7 @@ Drivers are imported on use, so building the twin never loads ur_rtde or pymodbu
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -37,6 +39,23 @@ class MonotonicClock:
 
     def sleep(self, duration_s: float) -> None:
         time.sleep(max(0.0, duration_s))
+
+
+def profile_for_object(profile: Any, object_name: str | None) -> Any:
+    """The profile whose twin shows ``object_name`` (one of the twin's objects); as it is on the real cell,
+    whose scene is whatever stands on the table. A command naming another object than the profile's
+    ``scene.object`` must not run the twin's cube against a prism's P0 and models."""
+    if profile.kind != "sim" or not object_name or object_name == profile.scene.object:
+        return profile
+    from app.config.schema import SceneConfig
+
+    choices = next(f for f in dataclasses.fields(SceneConfig) if f.name == "object").metadata["choices"]
+    if object_name not in choices:
+        raise ConfigError(
+            f"the twin has no object {object_name!r}: it can show {', '.join(choices)}; name one of them, "
+            "or use a real-cell profile for other objects"
+        )
+    return dataclasses.replace(profile, scene=dataclasses.replace(profile.scene, object=object_name))
 
 
 @dataclass

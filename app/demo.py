@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from app.cell_factory import open_cell
+from app.cell_factory import open_cell, profile_for_object
 from app.control.c2f_models import load_stage_model
 from app.control.collect import collect
 from app.control.collect_run import collection_profile, open_writer, render_size_px
@@ -153,9 +153,7 @@ def demo_profile(
     if with_yaw:
         epochs, patience = sizes.rot_epochs or epochs, sizes.rot_patience_epochs or patience
     profile = _replace_path(profile, "train", {"epochs": epochs, "early_stop_patience_epochs": patience})
-    if object_name:
-        profile = _replace_path(profile, "scene", {"object": object_name})
-    return profile
+    return profile_for_object(profile, object_name)
 
 
 def teach_from_object(profile: Any, data_root: Path | str) -> P0:
@@ -189,8 +187,7 @@ def ensure_twin_p0(profile: Any, data_root: Path | str, object_name: str, profil
     On the real cell a missing P0 stays an error (``load_p0``'s, naming the teach command)."""
     if p0_path(data_root, object_name).is_file() or profile.kind != "sim":
         return load_p0(data_root, object_name, profile_arg=profile_arg)
-    if profile.scene.object != object_name:
-        profile = _replace_path(profile, "scene", {"object": object_name})
+    profile = profile_for_object(profile, object_name)
     log.info("no P0 for %s under %s: teaching it from the twin's object", object_name, data_root)
     return teach_from_object(profile, data_root)
 

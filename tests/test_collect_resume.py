@@ -104,8 +104,12 @@ def test_resume_with_another_profile_or_p0_is_refused(tmp_path):
 
 def test_collect_without_p0_names_the_teach_command(tmp_path):
     path = write_profile(tmp_path)
-    code, summary, _ = run_cli(["collect", "--profile", str(path), "--object", "mug", "--family", "cone",
+    code, summary, _ = run_cli(["collect", "--profile", str(path), "--object", "prism", "--family", "cone",
                                   "--data-root", str(tmp_path), "--json"])  # fmt: skip
     assert code == 2 and summary["error_type"] == "DatasetError"
-    assert f"python -m app teach --profile {path} --object mug --data-root {tmp_path}" in summary["error"]
+    assert f"python -m app teach --profile {path} --object prism --data-root {tmp_path}" in summary["error"]
     assert not (tmp_path / "datasets").exists()  # nothing was created
+    # the twin can only show its own objects: another name is refused with the list
+    code, summary, _ = run_cli(["collect", "--profile", str(path), "--object", "mug", "--family", "cone",
+                                  "--data-root", str(tmp_path), "--json"])  # fmt: skip
+    assert code == 2 and "the twin has no object 'mug': it can show cube, cylinder, prism" in summary["error"]

@@ -108,3 +108,16 @@ def test_stop_latch_drops_setpoints_after_a_halt(sim_profile):
     finally:
         sc.close()
     assert sc.links["arm"].state == "closed"
+
+
+def test_a_twin_job_for_another_object_than_the_twin_shows_is_refused():
+    from types import SimpleNamespace
+
+    from app.errors import ConfigError
+    from app.ui.workflows import require_twin_object
+
+    twin_session = SimpleNamespace(twin=SimpleNamespace(object_name="cube"))
+    require_twin_object(twin_session, "cube")  # the object it shows: fine
+    with pytest.raises(ConfigError, match=r"the twin shows the cube, not 'prism'.*tui --object prism"):
+        require_twin_object(twin_session, "prism")
+    require_twin_object(SimpleNamespace(twin=None), "prism")  # the real cell: any object

@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from app.cell_factory import MonotonicClock, open_cell  # noqa: F401 (MonotonicClock: re-export)
+from app.cell_factory import MonotonicClock, open_cell, profile_for_object  # noqa: F401 (MonotonicClock: re-export)
 from app.cli.output import add_common, emit
 from app.config import load_profile
 from app.control.collect import CollectProgress, collect
@@ -149,7 +149,7 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     s = _settings(args)
-    profile = collection_profile(load_profile(s["profile"]))
+    profile = collection_profile(profile_for_object(load_profile(s["profile"]), s["object"]))
     n = s["samples"] or family_config(profile.collect, s["family"]).samples
     if n < 1:
         raise ConfigError(f"--samples {n} must be at least 1")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.cell_factory import profile_for_object
 from app.cli.collect_cmd import build_cell
 from app.cli.output import add_common, emit
 from app.config import load_profile
@@ -46,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    profile = load_profile(args.profile)
+    profile = profile_for_object(load_profile(args.profile), args.object)  # the twin shows that object
     if args.from_object and profile.kind != "sim":
         raise ConfigError(
             '--from-object needs the twin (a profile with kind = "sim"): on the real cell jog or free-drive '

@@ -18,6 +18,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from app.cell_factory import profile_for_object
 from app.cli.collect_cmd import EXIT_INTERRUPTED, build_cell, sigint_sets
 from app.cli.output import add_common, emit
 from app.config import load_profile
@@ -62,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _profile(args: argparse.Namespace) -> Any:
-    profile = load_profile(args.profile)
+    profile = profile_for_object(load_profile(args.profile), args.object)  # the twin shows that object
     c = profile.controller
     changes = {
         k: v for k, v in (("coarse_family", args.coarse_family), ("refine_family", args.refine_family)) if v

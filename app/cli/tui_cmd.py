@@ -1,4 +1,4 @@
-"""``python -m app tui [--profile P]``: the operator's terminal UI (also what ``python -m app`` opens).
+"""``python -m app tui [--profile P] [--object NAME]``: the operator's terminal UI (``python -m app``).
 
 While the UI runs, log records go to the UI's Logs pane instead of stderr (the terminal belongs to it).
 Quitting (ctrl+q) stops every job and the arm, then closes camera, gripper and arm.
@@ -18,6 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "tui", help="open the operator's terminal UI", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument("--profile", default="sim", help="profile name from profiles/ or a TOML path")
+    parser.add_argument("--object", default=None, help="twin: the object it shows (default scene.object)")
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.add_argument("--models-root", default="models", help="model store root (default ./models)")
     parser.add_argument(
@@ -27,12 +28,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.cell_factory import profile_for_object
     from app.config import load_profile
     from app.ui.app import OperatorApp
     from app.ui.messages import BufferLogHandler
     from app.ui.session import Session
 
     profile = load_profile(getattr(args, "profile", "sim"))
+    profile = profile_for_object(profile, getattr(args, "object", None))  # the twin shows that object
     session = Session(
         profile,
         data_root=Path(getattr(args, "data_root", DEFAULT_DATA_ROOT)),

@@ -56,9 +56,11 @@ def run_trials(
     from app.control.trial_log import TrialLog, read_trial_log, summarise
     from app.control.trials import TrialOptions, TrialRunner
     from app.learn.store import ModelStore
+    from app.ui.workflows import require_twin_object
 
     profile = session.profile
     session.require_motion("trials")
+    require_twin_object(session, object_name)
     p0 = load_p0(session.data_root, object_name, profile_arg=profile.name)
     cfg = profile.controller
     if rotation:

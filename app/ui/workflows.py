@@ -47,6 +47,16 @@ def list_objects(session: Any) -> list[str]:
     return sorted(names)
 
 
+def require_twin_object(session: Any, object_name: str) -> None:
+    """On the twin a job for another object than the one it shows would teach, collect or grasp the
+    wrong thing: refuse it, naming the fix."""
+    if session.twin is not None and object_name != session.twin.object_name:
+        raise ConfigError(
+            f"the twin shows the {session.twin.object_name}, not {object_name!r}: pick "
+            f"{session.twin.object_name!r}, or restart with `python -m app tui --object {object_name}`"
+        )
+
+
 def current_p0(session: Any, object_name: str) -> P0 | None:
     path = p0_path(session.data_root, object_name)
     return read_p0_file(path) if path.is_file() else None
@@ -59,6 +69,7 @@ def save_p0_here(
     profile = session.profile
     if from_object and session.twin is None:
         raise ConfigError("P0 above the object needs the twin: on the real cell jog to the pose and save it")
+    require_twin_object(session, object_name)
     with session.jobs.run("teach", motion=False) as job:
         state = session.cell.arm.read_state()
         extra: dict[str, Any] = {}
@@ -169,6 +180,7 @@ def run_collection(
         meta = read_run_meta(resume_dir)
         object_name, family = meta["object"], meta["family"]
         samples = samples or int(meta["requested_samples"])
+    require_twin_object(session, object_name)
     n = int(samples or family_config(profile.collect, family).samples)
     if n < 1:
         raise ConfigError(f"samples {n} must be at least 1")
