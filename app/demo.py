@@ -127,10 +127,6 @@ DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
 }  # fmt: skip
 
-# per-family changes to the train section: the refinement's yaw needs the finer input (cube, held out:
-# 0.0248 rad at 32 px, 0.0169 at 48 px; bench/RESULTS.md); the coarse stage keeps 32 px for speed
-FAMILY_TRAIN: dict[str, dict[str, Any]] = {"planar-rot": {"input_size_px": 48}}
-
 
 def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
     head, _, rest = dotted.partition(".")
@@ -216,8 +212,9 @@ def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: 
     from app.learn.train import train_from_dirs
 
     meta = {"object": profile.scene.object, "family": family, "trained_by": "python -m app demo"}
-    cfg = dataclasses.replace(profile.train, **FAMILY_TRAIN.get(family, {}))
-    result = train_from_dirs([dataset_dir], cfg, model_dir, metadata=meta, stop_requested=stop.is_set)
+    result = train_from_dirs(
+        [dataset_dir], profile.train, model_dir, metadata=meta, stop_requested=stop.is_set
+    )
     m = result.val_metrics
     return {
         "dir": str(model_dir),

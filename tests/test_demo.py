@@ -82,7 +82,7 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
     for family in ("planar-rot", "cone-rot"):
         meta = json.loads((models_root / "cube" / family / "model.json").read_text())
         assert meta["family"] == family and meta["training"]["config"]["arch"].endswith("+yaw")
-        assert meta["arch"]["input_size_px"] == (48 if family == "planar-rot" else 32)  # FAMILY_TRAIN
+        assert meta["arch"]["input_size_px"] == 32  # the shipped recipe: models stay under 5 MB
         assert meta["training"]["config"]["tool_mask"] == list(DEMO_YAW_SETTINGS["train"]["tool_mask"])
     labels = [json.loads(line) for line in (out / "datasets" / "cube" / "cone-rot" / "labels.jsonl").open()]
     assert max(abs(row["q_wxyz"][3]) for row in labels) > 0.05  # the yaw varies (sin(15 deg / 2) = 0.13)
