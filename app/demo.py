@@ -363,6 +363,7 @@ def _finish(
         if Path(info["loss_curve"]).is_file():
             shutil.copy2(info["loss_curve"], curve)
             curves[family] = str(curve)
+    with_yaw = profile.controller.coarse_family.endswith("-rot")  # demo_profile(with_yaw=True) set it
     installed = (
         install_models(
             {f: Path(m["dir"]) for f, m in models.items()}, Path(install_models_root), p0.object_name
@@ -391,8 +392,8 @@ def _finish(
         "installed_models": installed,
         "timings_s": timings,
         "wall_s": round(time.monotonic() - started, 1),
-        "with_yaw": profile.controller.coarse_family.endswith("-rot"),
+        "with_yaw": with_yaw,
         "settings": DEMO_SETTINGS,
-        "yaw_settings": DEMO_YAW_SETTINGS if profile.controller.coarse_family.endswith("-rot") else None,
+        "yaw_settings": DEMO_YAW_SETTINGS if with_yaw else None,
         "sizes": dataclasses.asdict(sizes),
     }

@@ -17,7 +17,7 @@ import json
 import logging
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -140,19 +140,21 @@ def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float
     return lo, hi
 
 
-def _stats_mm(values_m: Iterable[float | None]) -> dict[str, float | None]:
-    v = np.array([x for x in values_m if x is not None and math.isfinite(x)], dtype=float) * 1e3
+def _stats(values: Iterable[float | None], unit: str, convert: Callable[[np.ndarray], np.ndarray]) -> dict:
+    """n, mean and median of the finite values after ``convert``, keys ``mean_<unit>`` / ``median_<unit>``."""
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if v.size == 0:
-        return {"n": 0, "mean_mm": None, "median_mm": None}
-    return {"n": int(v.size), "mean_mm": float(v.mean()), "median_mm": float(np.median(v))}
+        return {"n": 0, f"mean_{unit}": None, f"median_{unit}": None}
+    v = convert(v)
+    return {"n": int(v.size), f"mean_{unit}": float(v.mean()), f"median_{unit}": float(np.median(v))}
+
+
+def _stats_mm(values_m: Iterable[float | None]) -> dict[str, float | None]:
+    return _stats(values_m, "mm", lambda v: v * 1e3)
 
 
 def _stats_deg(values_rad: Iterable[float | None]) -> dict[str, float | None]:
-    v = np.abs(np.array([x for x in values_rad if x is not None and math.isfinite(x)], dtype=float))
-    if v.size == 0:
-        return {"n": 0, "mean_deg": None, "median_deg": None}
-    v = np.degrees(v)
-    return {"n": int(v.size), "mean_deg": float(v.mean()), "median_deg": float(np.median(v))}
+    return _stats(values_rad, "deg", lambda v: np.degrees(np.abs(v)))  # the size of a signed yaw error
 
 
 def _stage_error(record: dict[str, Any], stage: str, key: str = "planar_error_m") -> float | None:

@@ -11,6 +11,7 @@ the training labels), so the network's error geometry stays Euclidean.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,8 +62,10 @@ class Normalisation:
         )
 
 
+@functools.lru_cache(maxsize=16)  # normalise_inplace runs per frame and per batch: build each mask once
 def mask_pixels(tool_mask: tuple[float, ...], input_size_px: int) -> torch.Tensor:
-    """(S, S) bool, True where the tool mask covers the network input (every pixel a rectangle touches)."""
+    """(S, S) bool, True where the tool mask covers the network input (every pixel a rectangle touches).
+    Cached and shared: index with it, never write to it."""
     size = input_size_px
     mask = torch.zeros((size, size), dtype=torch.bool)
     for i in range(0, len(tool_mask) - 3, 4):
@@ -93,7 +96,9 @@ def compute_normalisation(
     tool_mask: tuple[float, ...] = (),
 ) -> Normalisation:
     """Statistics of the *training* split (never the validation split), over the unmasked pixels."""
-    seen = resized[:, :, ~mask_pixels(tool_mask, int(resized.shape[-1]))]  # (N, 3, pixels)
+    # (N, 3, pixels); without a mask a view, not a copy of the whole training set
+    flat = resized.flatten(2)
+    seen = flat[:, :, ~mask_pixels(tuple(tool_mask), int(resized.shape[-1])).flatten()] if tool_mask else flat
     if seen.shape[-1] == 0:
         raise ModelError(f"train.tool_mask {list(tool_mask)} covers the whole image: mask only the fingers")
     mean = seen.mean(dim=(0, 2)).double()

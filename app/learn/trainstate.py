@@ -145,8 +145,12 @@ def _check_same_run(path: Path, state: dict[str, Any], cfg: TrainConfig, content
             f"{path} was trained on other data (content hash {str(state.get('content_hash'))[:12]}..., "
             f"now {content_hash[:12]}...); resume with the same --dataset folders or start afresh"
         )
-    old = {"tool_mask": [], **state.get("config", {})}  # checkpoints made before the tool mask existed
-    new = json.loads(json.dumps(dataclasses.asdict(cfg)))  # as stored: tuples become lists
+
+    def as_stored(c: TrainConfig) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(c)))  # tuples become lists, as in the checkpoint
+
+    # a checkpoint made before a setting existed ran with that setting's default
+    old, new = {**as_stored(type(cfg)()), **state.get("config", {})}, as_stored(cfg)
     changed = [k for k in new if k not in RESUMABLE_CHANGES and old.get(k) != new[k]]
     if changed:
         k = changed[0]

@@ -62,6 +62,7 @@ class TeachPane(Pane):
 
     def on_mount(self) -> None:
         self._p0_shown_at = 0.0
+        self._known: list[str] | None = None  # what the picker lists
         self.show_p0()
 
     def on_shown(self) -> None:
@@ -78,7 +79,7 @@ class TeachPane(Pane):
 
     def show_known(self, known: list[str]) -> None:
         """The picker lists the objects with a P0 (and the twin's); rebuilt only when that changes."""
-        if known == getattr(self, "_known", None):
+        if known == self._known:
             return
         self._known = known
         pick = self.query_one("#teach-pick", Select)
