@@ -127,6 +127,14 @@ DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
 }  # fmt: skip
 
+# Per family, on top of [train] (held out on the cube, bench/RESULTS.md): the refinement sets the final
+# yaw and needs the finer input (planar-rot 0.0248 rad at 32 px, 0.0169 at 48); the coarse stage's yaw
+# needs the rotation loss weighed up (cone-rot 0.027 rad at the paper's 0.01, 0.016 at 0.1).
+FAMILY_TRAIN: dict[str, dict[str, Any]] = {
+    "planar-rot": {"input_size_px": 48},
+    "cone-rot": {"rotation_loss_weight": 0.1},
+}
+
 
 def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
     head, _, rest = dotted.partition(".")
@@ -212,9 +220,8 @@ def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: 
     from app.learn.train import train_from_dirs
 
     meta = {"object": profile.scene.object, "family": family, "trained_by": "python -m app demo"}
-    result = train_from_dirs(
-        [dataset_dir], profile.train, model_dir, metadata=meta, stop_requested=stop.is_set
-    )
+    cfg = dataclasses.replace(profile.train, **FAMILY_TRAIN.get(family, {}))
+    result = train_from_dirs([dataset_dir], cfg, model_dir, metadata=meta, stop_requested=stop.is_set)
     m = result.val_metrics
     return {
         "dir": str(model_dir),
@@ -395,5 +402,6 @@ def _finish(
         "with_yaw": with_yaw,
         "settings": DEMO_SETTINGS,
         "yaw_settings": DEMO_YAW_SETTINGS if with_yaw else None,
+        "family_train": {f: FAMILY_TRAIN.get(f, {}) for f in datasets},
         "sizes": dataclasses.asdict(sizes),
     }

@@ -1,7 +1,7 @@
 """Table 2 on the twin: held-out error per object x family, training time, inference latency.
 
     python bench/bench_table2.py [--models-root models] [--samples 400] [--train-dataset DIR]
-                                 [--repeats 300] [--only FAMILY[,FAMILY]]
+                                 [--repeats 300] [--only FAMILY[,FAMILY]] [--held-out-root DIR]
 
 - held-out error: for every model of the store, a fresh dataset of its family collected on paths the
   model never saw (other zig-zag rows and yaw sweep, other cone start grid, heights and yaws, another
@@ -49,13 +49,16 @@ PAPER = (
 
 
 def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
+    """Collect (or, when ``root`` already holds it, reuse) the held-out set of one object x family."""
+    out = root / obj / family
+    if (out / "labels.jsonl").is_file() and (out / "meta.json").is_file():
+        return out  # the collection is seeded: the same arguments give the same set
     profile = bench_profile(obj, with_yaw=family.endswith("-rot"))
     field = FAMILY_FIELDS[family]
     fam_cfg = dataclasses.replace(getattr(profile.collect, field), **HELD_OUT.get(family, {}))
     profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{field: fam_cfg}))
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
-    out = root / obj / family
     writer = open_writer(cprofile, p0, family, n, 1, out, root / "data", "sim")
     cell = open_cell(cprofile, render_size_px(cprofile)).twin
     try:
@@ -109,13 +112,15 @@ def main() -> None:
     parser.add_argument("--train-dataset", default=None, help="time the default recipe to early stop")
     parser.add_argument("--repeats", type=int, default=300)
     parser.add_argument("--only", default="", help="comma-separated families (default: every model)")
+    parser.add_argument("--held-out-root", default=None, help="keep the held-out sets here and reuse them")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-table2-"))
+    held_out_root = Path(args.held_out_root) if args.held_out_root else work / "held_out"
     only = {f for f in args.only.split(",") if f}
     models = [m for m in ModelStore(args.models_root).list_models() if not only or m["family"] in only]
     rows = []
     for m in models:
-        ds = held_out_dataset(m["object"], m["family"], args.samples, work / "held_out")
+        ds = held_out_dataset(m["object"], m["family"], args.samples, held_out_root)
         report = evaluate_dirs(m["path"], [ds])
         rows.append(
             {

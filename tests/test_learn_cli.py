@@ -30,7 +30,8 @@ def test_train_then_eval_then_table(tmp_path, capsys, dataset_dirs):
     models = tmp_path / "models"
     code, result = run_json(capsys, [
         "train", "--dataset", str(train_dir), "--epochs", "2", "--input-size", "32", "--batch-size", "16",
-        "--threads", "1", "--seed", "3", "--models-root", str(models), "--json",
+        "--threads", "1", "--seed", "3", "--rotation-loss-weight", "0.03", "--models-root", str(models),
+        "--json",
     ])  # fmt: skip
     model_dir = models / "cube" / "synthetic"  # object and family come from the dataset's meta
     assert code == 0 and result["ok"] and result["model_dir"] == str(model_dir)
@@ -38,6 +39,9 @@ def test_train_then_eval_then_table(tmp_path, capsys, dataset_dirs):
         result["epochs_run"] == 2 and result["input_size_px"] == 32 and result["arch"] == "paper+rot6d"
     )  # the default
     assert (model_dir / WEIGHTS_FILE).is_file() and (model_dir / META_FILE).is_file()
+    trained = json.loads((model_dir / META_FILE).read_text())
+    assert trained["training"]["config"]["rotation_loss_weight"] == 0.03
+    assert trained["weights_dtype"] == "float16"  # the [train] default
 
     code, report = run_json(
         capsys, ["eval", "--model", str(model_dir), "--dataset", str(held_out), "--record", "--json"]

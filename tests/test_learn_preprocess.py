@@ -9,7 +9,7 @@ import torch
 from app.dataset.imageproc import to_storage
 from app.errors import ConfigError, DatasetError, ModelError
 from app.learn.augment import augment_batch
-from app.learn.model import build_model, count_parameters, parse_arch
+from app.learn.model import ArchSpec, build_model, count_parameters, parse_arch
 from app.learn.preprocess import (
     Normalisation,
     compute_normalisation,
@@ -114,3 +114,12 @@ def test_arch_strings():
         parse_arch("paper+rot6d+yaw")
     with pytest.raises(ConfigError, match="multiple of 16"):
         parse_arch("paper", 100)
+
+
+def test_fc_widths_set_the_hidden_layers_and_round_trip_through_the_metadata():
+    spec = parse_arch("paper+yaw", 48, fc_widths=(256, 128, 64))
+    widths = [m.out_features for m in build_model(spec).head if isinstance(m, torch.nn.Linear)]
+    assert widths == [256, 128, 64, 5]  # the paper's four fully connected layers
+    assert ArchSpec.from_dict(spec.to_dict()) == spec
+    # 48 px with the default widths: the first layer alone sees 3 x 3 x 256 features
+    assert count_parameters(build_model(parse_arch("paper", 48))) > 1.5 * count_parameters(build_model(spec))

@@ -12,7 +12,14 @@ import torch
 from app.errors import ModelError
 from app.learn.model import build_model, parse_arch
 from app.learn.preprocess import Normalisation
-from app.learn.store import META_FILE, WEIGHTS_FILE, ModelStore, load_model, save_model
+from app.learn.store import (
+    META_FILE,
+    WEIGHTS_FILE,
+    ModelStore,
+    load_model,
+    round_to_stored_dtype,
+    save_model,
+)
 
 
 class WritesAFileWhenUnpickled:
@@ -57,6 +64,29 @@ def test_round_trip_gives_the_same_network(model_dir):
     with torch.inference_mode():
         for a, b in zip(loaded.net(x), reference(x), strict=True):
             torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_float16_weights_halve_the_file_and_load_as_the_rounded_network(tmp_path):
+    torch.manual_seed(0)
+    net = build_model(parse_arch("paper+bn+yaw", 32))
+    with torch.no_grad():  # batch-norm statistics away from their defaults, so they are stored too
+        for m in net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2)
+    full, half = tmp_path / "full" / "cube" / "planar", tmp_path / "half" / "cube" / "planar"
+    save_model(full, net, small_norm(), {}, weights_dtype="float32")
+    save_model(half, net, small_norm(), {}, weights_dtype="float16")
+    ratio = (half / WEIGHTS_FILE).stat().st_size / (full / WEIGHTS_FILE).stat().st_size
+    assert 0.49 < ratio < 0.51
+    assert json.loads((half / META_FILE).read_text())["weights_dtype"] == "float16"
+    a, b = load_model(full).net, load_model(half).net
+    assert all(p.dtype == torch.float32 for p in b.parameters())  # inference runs in float32
+    round_to_stored_dtype(net, "float16")  # what training does before it records the metrics
+    x = torch.randn(2, 3, 32, 32)
+    with torch.inference_mode():
+        for got, want in zip(b(x), net.eval()(x), strict=True):
+            torch.testing.assert_close(got, want, rtol=0, atol=0)
+        assert not torch.equal(a(x)[0], b(x)[0])  # the rounding did change something
 
 
 @pytest.mark.parametrize("via_torch_save", [False, True])

@@ -94,13 +94,28 @@ def test_cone_has_every_requested_height_and_approaches_p0(family):
     for s in segments:
         assert np.allclose(s.end, 0.0)  # every approach ends at P0
     if family == "cone-rot":
-        levels = np.linspace(-np.radians(cfg.yaw_range_deg), np.radians(cfg.yaw_range_deg), cfg.yaw_steps)
-        assert np.allclose(sorted(set(np.round(starts[:, 3], 12))), levels)
-        # each yaw level is used at several heights (yaw is not tied to height)
-        for level in levels:
-            assert len({round(float(z), 6) for z in starts[np.isclose(starts[:, 3], level), 2]}) > 1
+        yaw_max = np.radians(cfg.yaw_range_deg)
+        stratum = np.floor((starts[:, 3] + yaw_max) / (2 * yaw_max / cfg.yaw_steps)).astype(int)
+        assert np.all(np.abs(starts[:, 3]) <= yaw_max)
+        # every share of the range is used equally often, and at several heights (yaw not tied to height)
+        counts = np.bincount(stratum, minlength=cfg.yaw_steps)
+        assert counts.max() - counts.min() <= 1 and len(counts) == cfg.yaw_steps
+        for k in range(cfg.yaw_steps):
+            assert len({round(float(z), 6) for z in starts[stratum == k, 2]}) > 1
     else:
         assert np.allclose(starts[:, 3], 0.0)
+
+
+def test_cone_rot_start_yaws_are_uniform_over_the_range_not_a_few_levels():
+    cfg = tr.family_config(PROFILE.collect, "cone-rot")
+    yaw_max = np.radians(cfg.yaw_range_deg)
+    yaws = np.concatenate(
+        [[s.start[3] for s in tr.pass_segments("cone-rot", cfg, k, 3, 0)] for k in range(4)]
+    )
+    assert len(np.unique(np.round(yaws, 9))) == len(yaws)  # no repeated levels
+    # evenly spread: each tenth of the range holds about a tenth of the starts, the edges no more
+    tenths = np.bincount(np.floor((yaws + yaw_max) / (0.2 * yaw_max)).astype(int).clip(0, 9), minlength=10)
+    assert tenths.min() >= 0.5 * len(yaws) / 10 and tenths.max() <= 1.6 * len(yaws) / 10
 
 
 def test_later_passes_differ_but_are_reproducible():

@@ -1,6 +1,7 @@
 """``python -m app train`` and ``python -m app eval``: the pose-correction network from the shell.
 
     train --dataset DIR [DIR ...] [--epochs N] [--input-size 64] [--arch paper|paper+coordconv|...]
+          [--rotation-loss-weight W]
           [--out MODEL_DIR | --object NAME --family F] [--seed S] [--resume] [--json]
     eval  --model MODEL_DIR --dataset DIR [DIR ...] [--record] [--json]
     eval  --table [--models-root models] [--json]
@@ -29,6 +30,7 @@ _OVERRIDES = {
     "lr": "lr",
     "device": "device",
     "threads": "cpu_threads",
+    "rotation_loss_weight": "rotation_loss_weight",
 }
 
 
@@ -43,6 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--lr", type=float, help="Adam learning rate")
     train.add_argument("--device", choices=("auto", "cpu", "cuda"))
     train.add_argument("--threads", type=int, help="torch CPU threads (fix it to reproduce a run)")
+    train.add_argument(
+        "--rotation-loss-weight", type=float, help="loss = MSE(t, m) + W * MSE(rotation); the paper's 0.01"
+    )
     _add_model_location(train, out_flag=True)
     train.add_argument("--resume", action="store_true", help="continue the run from its checkpoint")
     add_common(train, profile=True)
@@ -100,7 +105,8 @@ def _train(args: argparse.Namespace) -> int:
     from app.learn.train import train_model
 
     cfg = _train_config(args)
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout)  # a typo fails now, not after loading the data
+    # a typo fails now, not after loading the data
+    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     data = load_for_training(args.dataset)
     folder, names = _model_dir(args, data.metas)
     result = train_model(data, cfg, folder, resume=args.resume, metadata=names)

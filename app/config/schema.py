@@ -110,6 +110,9 @@ class TrainConfig:
     input_size_px: int = num(64, 16, 512, "network input side, a multiple of 16 (64 or 128)")
     arch: str = text("paper+rot6d", "'paper' (the baseline) or 'paper+opt+...': coordconv, bn, rot6d, yaw")
     dropout: float = num(0.1, 0.0, 0.9, "dropout after each hidden fully connected layer")
+    fc_widths: tuple[int, ...] = vec(
+        (512, 256, 128), 8, 4096, "the three hidden fully connected layers' widths (the paper's 4 FC layers)"
+    )
     rotation_loss_weight: float = num(0.01, 0.0, 100.0, "loss = MSE(t, m) + weight * MSE(rotation)")
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
     augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
@@ -117,6 +120,12 @@ class TrainConfig:
     tool_mask: tuple[float, ...] = rects(
         "image parts that move with the camera (the gripper fingers), blanked before the network: their"
         " shading follows the tool's turn, not the object's; x0, y0, x1, y1 fractions per rectangle"
+    )
+    weights_dtype: str = choice(
+        "float16",
+        ("float16", "float32"),
+        "how model.safetensors stores the weights: float16 halves the file, changing predictions by "
+        "< 0.01 mm (bench/RESULTS.md); the metrics recorded are the stored model's",
     )
     seed: int = num(0, 0, 2**31 - 1)
     val_fraction: float = num(0.2, 0.05, 0.5, "share of trajectory segments held out for validation")
@@ -181,7 +190,7 @@ class ConeRotFamilyConfig:
     speed_mps: float = num(0.046, 0.001, 0.25)
     rot_speed_radps: float = num(0.3, 0.01, 3.0)
     yaw_range_deg: float = num(30.0, 0.0, 90.0)
-    yaw_steps: int = num(5, 1, 100, "distinct start yaws, evenly spaced over +- range")
+    yaw_steps: int = num(5, 1, 100, "start yaws: one uniform draw per equal share of the +- range, in turn")
     samples: int = num(2850, 1, 10_000_000)
 
 

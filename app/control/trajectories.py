@@ -189,10 +189,20 @@ def cone_starts(cfg: Any, pass_index: int, seed: int, with_yaw: bool) -> np.ndar
         starts[:, :2] = np.clip(starts[:, :2], -half, half)
         starts[:, 2] = rng.uniform(cfg.height_min_m, cfg.height_max_m, size=len(starts))
     if with_yaw:
-        yaw_max = np.radians(cfg.yaw_range_deg)
-        levels = np.linspace(-yaw_max, yaw_max, cfg.yaw_steps) if cfg.yaw_steps > 1 else np.zeros(1)
-        starts[:, 3] = rng.permutation(np.resize(levels, len(starts)))
+        starts[:, 3] = _stratified_yaws(np.radians(cfg.yaw_range_deg), cfg.yaw_steps, len(starts), rng)
     return starts[rng.permutation(len(starts))]
+
+
+def _stratified_yaws(yaw_max: float, strata: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` start yaws uniform over +- ``yaw_max``: one draw per equal stratum in turn, shuffled.
+
+    Uniform, not a few fixed levels: fixed levels put 2 of 5 starts on the range's edges, where a
+    regressor is weakest (it cannot answer beyond the range it learned), and leave the yaws between
+    the levels unseen at the top of the cone. The strata keep each pass even across the range.
+    """
+    width = 2.0 * yaw_max / strata
+    stratum = np.resize(np.arange(strata), n)
+    return rng.permutation(-yaw_max + width * (stratum + rng.uniform(0.0, 1.0, size=n)))
 
 
 # ---- segments ----------------------------------------------------------------------------------

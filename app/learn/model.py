@@ -4,7 +4,8 @@ Baseline ("paper"): 4 x [3x3 conv (32, 64, 128, 256 channels, 'same' padding) ->
 then FC 512 -> 256 -> 128 (each ReLU + dropout) -> 7 outputs: translation (3, normalised by the training
 set's statistics) + quaternion (4, normalised on output). The paper gives the layer counts, not the
 widths; these widths are the ones measured at 2.5 ms p50 batch-of-one at 64x64 on a 2-core CPU, inside
-the controller's budget. The input side must be a multiple of 16 (four 2x poolings).
+the controller's budget. The input side must be a multiple of 16 (four 2x poolings); the hidden FC widths
+are ``[train] fc_widths``.
 
 Options beyond the paper, named in the arch string ``paper+option+...``:
 - ``coordconv``: two extra input channels holding the pixel's x and y in [-1, 1] (Liu et al. 2018), so
@@ -70,7 +71,12 @@ class ArchSpec:
         return cls(**known)
 
 
-def parse_arch(arch: str, input_size_px: int = 64, dropout: float = 0.1) -> ArchSpec:
+def parse_arch(
+    arch: str,
+    input_size_px: int = 64,
+    dropout: float = 0.1,
+    fc_widths: tuple[int, ...] = ArchSpec.fc_widths,
+) -> ArchSpec:
     """``paper`` or ``paper+coordconv+bn+rot6d`` (any subset of the options) -> ArchSpec."""
     tokens = [t.strip() for t in str(arch).split("+") if t.strip()]
     if tokens and tokens[0] == "paper":
@@ -92,6 +98,7 @@ def parse_arch(arch: str, input_size_px: int = 64, dropout: float = 0.1) -> Arch
     return ArchSpec(
         input_size_px=int(input_size_px),
         dropout=float(dropout),
+        fc_widths=tuple(int(w) for w in fc_widths),
         coordconv="coordconv" in options,
         batch_norm="bn" in options,
         rotation=rotation,

@@ -62,18 +62,40 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def state_to_bytes(net: torch.nn.Module) -> bytes:
-    state = {k: v.detach().to("cpu").contiguous() for k, v in net.state_dict().items()}
+WEIGHTS_DTYPES = {"float32": torch.float32, "float16": torch.float16}
+
+
+def state_to_bytes(net: torch.nn.Module, weights_dtype: str = "float32") -> bytes:
+    """The state dict as safetensors; floating tensors stored as ``weights_dtype`` (loading casts back)."""
+    dtype = WEIGHTS_DTYPES[weights_dtype]
+    state = {
+        k: (v.to(dtype) if v.is_floating_point() else v).detach().to("cpu").contiguous()
+        for k, v in net.state_dict().items()
+    }
     return save_safetensors_bytes(state)
 
 
+def round_to_stored_dtype(net: torch.nn.Module, weights_dtype: str) -> None:
+    """Round the float weights in place to what ``weights_dtype`` keeps, so the net in memory predicts
+    exactly what the stored model will (its recorded metrics are the stored model's)."""
+    dtype = WEIGHTS_DTYPES[weights_dtype]
+    with torch.no_grad():
+        for v in net.state_dict().values():
+            if v.is_floating_point():
+                v.copy_(v.to(dtype).to(v.dtype))
+
+
 def save_model(
-    model_dir: str | os.PathLike, net: PoseNet, norm: Normalisation, metadata: dict[str, Any]
+    model_dir: str | os.PathLike,
+    net: PoseNet,
+    norm: Normalisation,
+    metadata: dict[str, Any],
+    weights_dtype: str = "float32",
 ) -> Path:
     """Write weights then metadata (each atomically); returns the model folder."""
     folder = Path(model_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    data = state_to_bytes(net)
+    data = state_to_bytes(net, weights_dtype)
     write_file_atomic(folder / WEIGHTS_FILE, data)
     meta = {
         "format": MODEL_FORMAT,
@@ -83,6 +105,7 @@ def save_model(
         "input_size_px": net.spec.input_size_px,
         "normalisation": norm.to_dict(),
         "weights_file": WEIGHTS_FILE,
+        "weights_dtype": weights_dtype,
         "weights_sha256": hashlib.sha256(data).hexdigest(),
         "created_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "software_version": app.__version__,

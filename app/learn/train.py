@@ -1,12 +1,12 @@
 """Train the pose-correction network on one or more datasets and write it to the model store.
 
-Loss (per sample) = MSE(translation, metres) + w * MSE(rotation head) with w = 0.01 (Johns 2021), q and
--q scored alike. The network learns translation in normalised units, so the optimiser sees that loss
-divided by the label variance: the same minimum, better conditioned; logs and curves show the loss in
-the paper's units. Adam at 1e-4, halved when validation stalls, early stopping, validation split by
-trajectory segment. A seed gives a reproducible CPU run: fixed threads, deterministic algorithms, and
-every epoch reseeds its shuffling, dropout and augmentation from (seed, epoch), so a resumed run is the
-same run.
+Loss (per sample) = MSE(translation, metres) + w * MSE(rotation head), w = 0.01 (Johns 2021) by default
+(``[train] rotation_loss_weight``), q and -q scored alike. The network learns translation in normalised
+units, so the optimiser sees that loss divided by the label variance: the same minimum, better
+conditioned; logs and curves show the loss in the paper's units. Adam at 1e-4, halved when validation
+stalls, early stopping, validation split by trajectory segment. A seed gives a reproducible CPU run:
+fixed threads, deterministic algorithms, and every epoch reseeds its shuffling, dropout and augmentation
+from (seed, epoch), so a resumed run is the same run.
 """
 
 from __future__ import annotations
@@ -147,7 +147,7 @@ def train_model(
     keeps the checkpoint and still saves the best epoch so far).
     """
     device = resolve_device(cfg.device)
-    spec = parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout)
+    spec = parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     threads = cpu_threads(cfg.cpu_threads)
     with deterministic_torch(threads):
         torch.manual_seed(cfg.seed)

@@ -21,7 +21,7 @@ from app.learn.metrics import pose_metrics
 from app.learn.model import ArchSpec, PoseNet
 from app.learn.preprocess import outputs_to_pose
 from app.learn.rotations import rotation_loss
-from app.learn.store import CURVE_FILE, save_model
+from app.learn.store import CURVE_FILE, round_to_stored_dtype, save_model
 from app.learn.trainset import PreparedData
 
 if TYPE_CHECKING:
@@ -185,9 +185,10 @@ def save_state(run: Run, reason: str, metadata: dict[str, Any]) -> TrainResult:
     if not progress.best_state:
         raise ModelError(f"training stopped ({reason}) before its first epoch completed: no model written")
     run.net.load_state_dict(progress.best_state)
+    round_to_stored_dtype(run.net, run.cfg.weights_dtype)
     _, val_metrics = evaluate_prepared(run)
     meta = _model_metadata(run, reason, val_metrics, metadata)
-    save_model(run.folder, run.net.to("cpu").eval(), run.prep.norm, meta)
+    save_model(run.folder, run.net.to("cpu").eval(), run.prep.norm, meta, run.cfg.weights_dtype)
     title = f"{meta['object']}/{meta['family']} {run.spec.name}"
     plot_loss_curve(progress.history, run.folder / CURVE_FILE, title=title)
     if reason != "cancelled":
