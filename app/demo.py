@@ -65,7 +65,7 @@ class DemoSizes:
 PRESETS = {
     "default": DemoSizes(
         "default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50,
-        planar_rot_samples=4000, cone_rot_samples=5700, rot_epochs=40, rot_patience_epochs=10,
+        planar_rot_samples=4000, cone_rot_samples=5700, rot_epochs=60, rot_patience_epochs=10,
     ),
     "quick": DemoSizes(
         "quick", planar_samples=300, cone_samples=480, epochs=10, trials=10,
@@ -127,12 +127,13 @@ DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
 }  # fmt: skip
 
-# Per family, on top of [train] (held out on the cube, bench/RESULTS.md): the refinement sets the final
-# yaw and needs the finer input (planar-rot 0.0248 rad at 32 px, 0.0169 at 48); the coarse stage's yaw
-# needs the rotation loss weighed up (cone-rot 0.027 rad at the paper's 0.01, 0.016 at 0.1).
+# Per family, on top of [train] (held-out yaw error, bench/RESULTS.md): the rotation families need the
+# finer input (cube planar-rot 0.0248 rad at 32 px, 0.0169 at 48; prism cone-rot 0.038 -> 0.021), and
+# the coarse stage's yaw the rotation loss weighed up (cube cone-rot 0.027 rad at the paper's 0.01,
+# 0.016-0.018 at 0.1; its translation median goes from 1.8 to 2.8-3.2 mm, inside the 4 mm target).
 FAMILY_TRAIN: dict[str, dict[str, Any]] = {
     "planar-rot": {"input_size_px": 48},
-    "cone-rot": {"rotation_loss_weight": 0.1},
+    "cone-rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
 }
 
 

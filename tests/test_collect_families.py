@@ -69,6 +69,9 @@ def test_family_stays_inside_its_region_and_the_safety_box(profile, family, tmp_
         assert offsets[:, 0].min() <= -half + 1e-3 and offsets[:, 0].max() >= half - 1e-3
     if family.endswith("-rot"):
         yaw_max = np.radians(cfg.yaw_range_deg)
-        assert offsets[:, 3].min() <= -yaw_max + 0.01 and offsets[:, 3].max() >= yaw_max - 0.01
+        # planar-rot sweeps to the range's edges; cone-rot starts are drawn inside each share of the range,
+        # so its outermost starts lie in the outer shares
+        reach = yaw_max - 0.01 if family == "planar-rot" else yaw_max * (1 - 2 / cfg.yaw_steps)
+        assert offsets[:, 3].min() <= -reach and offsets[:, 3].max() >= reach
     else:
         assert np.all(np.abs(offsets[:, 3]) <= TRACK_RAD)
