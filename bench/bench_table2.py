@@ -37,7 +37,9 @@ from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore, load_model
 from app.learn.train import train_from_dirs
 
-HELD_OUT = {  # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, 5 yaws)
+# paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, start yaws drawn in 5
+# shares of the range; held out: 4 shares and another seed)
+HELD_OUT = {
     "planar": {"side_m": 0.046, "rows": 4},
     "planar-rot": {"side_m": 0.046, "rows": 4, "yaw_sweep_m": 0.061},
     "cone": {"side_m": 0.044, "grid": 3, "heights": 4},
