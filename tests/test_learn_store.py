@@ -89,6 +89,16 @@ def test_float16_weights_halve_the_file_and_load_as_the_rounded_network(tmp_path
         assert not torch.equal(a(x)[0], b(x)[0])  # the rounding did change something
 
 
+def test_a_weight_too_large_for_float16_is_refused_with_the_fix(tmp_path):
+    net = build_model(parse_arch("paper", 32))
+    with torch.no_grad():
+        net.head[-1].bias[0] = 1e6  # float16 tops out at 65504
+    with pytest.raises(ModelError, match='weights_dtype = "float32"'):
+        save_model(tmp_path / "m", net, small_norm(), {}, weights_dtype="float16")
+    assert not (tmp_path / "m" / WEIGHTS_FILE).exists()
+    save_model(tmp_path / "m", net, small_norm(), {}, weights_dtype="float32")  # float32 keeps it
+
+
 @pytest.mark.parametrize("via_torch_save", [False, True])
 def test_malicious_pickle_is_refused_without_unpickling(model_dir, tmp_path, via_torch_save):
     marker = tmp_path / "pwned.txt"

@@ -72,6 +72,12 @@ def state_to_bytes(net: torch.nn.Module, weights_dtype: str = "float32") -> byte
         k: (v.to(dtype) if v.is_floating_point() else v).detach().to("cpu").contiguous()
         for k, v in net.state_dict().items()
     }
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise ModelError(
+            f"weights {', '.join(bad[:3])} are not finite as {weights_dtype} (too large for it, or the run "
+            f'diverged): set [train] weights_dtype = "float32", or lower [train] lr and retrain'
+        )
     return save_safetensors_bytes(state)
 
 
