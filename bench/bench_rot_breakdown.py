@@ -19,13 +19,14 @@ from common import machine_line
 from app.dataset import load_for_training
 from app.learn.inference import predict_stored
 from app.learn.metrics import pose_metrics
+from app.learn.rotations import yaw_of_quats
 from app.learn.store import load_model
 
 YAW_BANDS_DEG = ((0, 10), (10, 20), (20, 25), (25, 31))
 
 
 def yaw_deg(q_wxyz: np.ndarray) -> np.ndarray:
-    return np.degrees(2.0 * np.arctan2(q_wxyz[:, 3], q_wxyz[:, 0]))
+    return np.degrees(yaw_of_quats(q_wxyz))
 
 
 def row(label: str, sel: np.ndarray, t, q, data) -> str:

@@ -32,6 +32,7 @@ from app.config import load_profile
 from app.control.collect import collect
 from app.control.collect_run import collection_profile, open_writer, render_size_px
 from app.control.trajectories import FAMILY_FIELDS
+from app.dataset.format import read_meta
 from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore, load_model
@@ -53,8 +54,14 @@ PAPER = (
 def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
     """Collect (or, when ``root`` already holds it, reuse) the held-out set of one object x family."""
     out = root / obj / family
-    if (out / "labels.jsonl").is_file() and (out / "meta.json").is_file():
-        return out  # the collection is seeded: the same arguments give the same set
+    if (out / "meta.json").is_file():  # the collection is seeded: the same arguments give the same set
+        meta = read_meta(out)
+        if meta.get("end_time") and meta.get("requested_samples") == n:
+            return out
+        raise SystemExit(
+            f"{out} holds an unfinished held-out set or one of {meta.get('requested_samples')} samples, not "
+            f"{n}: delete it or give another --held-out-root"
+        )
     profile = bench_profile(obj, with_yaw=family.endswith("-rot"))
     field = FAMILY_FIELDS[family]
     fam_cfg = dataclasses.replace(getattr(profile.collect, field), **HELD_OUT.get(family, {}))

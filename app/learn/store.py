@@ -74,9 +74,10 @@ def state_to_bytes(net: torch.nn.Module, weights_dtype: str = "float32") -> byte
     }
     bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
     if bad:
+        fix = 'set [train] weights_dtype = "float32", or ' if weights_dtype != "float32" else ""
         raise ModelError(
             f"weights {', '.join(bad[:3])} are not finite as {weights_dtype} (too large for it, or the run "
-            f'diverged): set [train] weights_dtype = "float32", or lower [train] lr and retrain'
+            f"diverged): {fix}lower [train] lr and retrain"
         )
     return save_safetensors_bytes(state)
 
