@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from app.cell_factory import open_cell, profile_for_object
+from app.config.schema import train_config_for
 from app.control.c2f_models import load_stage_model
 from app.control.collect import collect
 from app.control.collect_run import collection_profile, open_writer, render_size_px
@@ -125,16 +126,22 @@ DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
     "trials": {"yaw_range_deg": 20.0},
     "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
+    # Per family, on top of [train] (held-out yaw error, bench/RESULTS.md): the rotation families need
+    # the finer input (cube planar-rot 0.0248 rad at 32 px, 0.0169 at 48; prism cone-rot 0.038 -> 0.021),
+    # and the coarse stage's yaw the rotation loss weighed up (cube cone-rot 0.027 rad at the paper's
+    # 0.01, 0.016-0.018 at 0.1; its translation median goes from 1.8 to 2.8-3.2 mm, inside 4 mm).
+    "family_train.planar_rot": {"input_size_px": 48},
+    "family_train.cone_rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
 }  # fmt: skip
 
-# Per family, on top of [train] (held-out yaw error, bench/RESULTS.md): the rotation families need the
-# finer input (cube planar-rot 0.0248 rad at 32 px, 0.0169 at 48; prism cone-rot 0.038 -> 0.021), and
-# the coarse stage's yaw the rotation loss weighed up (cube cone-rot 0.027 rad at the paper's 0.01,
-# 0.016-0.018 at 0.1; its translation median goes from 1.8 to 2.8-3.2 mm, inside the 4 mm target).
-FAMILY_TRAIN: dict[str, dict[str, Any]] = {
-    "planar-rot": {"input_size_px": 48},
-    "cone-rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
-}
+
+def _changed(cfg: Any, base: Any) -> dict[str, Any]:
+    """The fields of dataclass ``cfg`` that differ from ``base``'s."""
+    return {
+        f.name: getattr(cfg, f.name)
+        for f in dataclasses.fields(cfg)
+        if getattr(cfg, f.name) != getattr(base, f.name)
+    }
 
 
 def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
@@ -221,7 +228,7 @@ def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: 
     from app.learn.train import train_from_dirs
 
     meta = {"object": profile.scene.object, "family": family, "trained_by": "python -m app demo"}
-    cfg = dataclasses.replace(profile.train, **FAMILY_TRAIN.get(family, {}))
+    cfg = train_config_for(profile, family)
     result = train_from_dirs([dataset_dir], cfg, model_dir, metadata=meta, stop_requested=stop.is_set)
     m = result.val_metrics
     return {
@@ -403,6 +410,6 @@ def _finish(
         "with_yaw": with_yaw,
         "settings": DEMO_SETTINGS,
         "yaw_settings": DEMO_YAW_SETTINGS if with_yaw else None,
-        "family_train": {f: FAMILY_TRAIN.get(f, {}) for f in datasets},
+        "family_train": {f: _changed(train_config_for(profile, f), profile.train) for f in datasets},
         "sizes": dataclasses.asdict(sizes),
     }

@@ -15,7 +15,7 @@ import pytest
 
 from app.cli import main
 from app.config import load_profile
-from app.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, FAMILY_TRAIN, PRESETS, demo_profile, ensure_twin_p0
+from app.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile, ensure_twin_p0
 from app.demo_plots import convergence_stats, min_enclosing_ball
 from app.errors import ConfigError
 
@@ -82,7 +82,9 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
     for family in ("planar-rot", "cone-rot"):
         meta = json.loads((models_root / "cube" / family / "model.json").read_text())
         assert meta["family"] == family and meta["training"]["config"]["arch"].endswith("+yaw")
-        want = {"input_size_px": 32, "rotation_loss_weight": 0.01} | FAMILY_TRAIN[family]
+        recipe = DEMO_YAW_SETTINGS[f"family_train.{family.replace('-', '_')}"]
+        want = {"input_size_px": 32, "rotation_loss_weight": 0.01} | recipe
+        assert summary["family_train"][family] == recipe
         assert {k: meta["training"]["config"][k] for k in want} == want and meta["weights_dtype"] == "float16"
         assert (models_root / "cube" / family / "model.safetensors").stat().st_size < 5e6
         assert meta["training"]["config"]["tool_mask"] == list(DEMO_YAW_SETTINGS["train"]["tool_mask"])

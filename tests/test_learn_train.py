@@ -13,6 +13,7 @@ import torch
 from app.config.schema import TrainConfig
 from app.dataset import load_for_training
 from app.errors import ModelError
+from app.learn.averaging import WeightAverage
 from app.learn.checkpoint import CHECKPOINT_FILE
 from app.learn.inference import PoseCorrector, predict_stored
 from app.learn.metrics import label_spread, rotation_errors_rad
@@ -21,7 +22,7 @@ from app.learn.rotations import yaw_of_quats
 from app.learn.store import CURVE_FILE, load_model, read_metadata
 from app.learn.synthetic import synthetic_frame, synthetic_labels, write_synthetic_dataset
 from app.learn.train import train_model
-from app.learn.trainset import prepare
+from app.learn.trainset import prepare, split_by_segment
 
 SEGMENTS, FRAMES, DATA_SEED = 48, 8, 5
 FRAME_SIZE = (320, 240)  # camera frames; the writer stores them at 160x120
@@ -108,8 +109,11 @@ def test_same_seed_reproduces_the_validation_loss(data, tmp_path):
     assert [h["val_loss"] for h in other.history] != losses[0]
 
 
-def test_resume_continues_the_same_run(data, tmp_path):
-    cfg = dataclasses.replace(FAST, epochs=3, augment_colour=0.2, augment_noise_std=0.02, augment_shift_px=1)
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9], ids=["plain", "weight-average"])
+def test_resume_continues_the_same_run(data, tmp_path, ema_decay):
+    cfg = dataclasses.replace(
+        FAST, epochs=3, augment_colour=0.2, augment_noise_std=0.02, augment_shift_px=1, ema_decay=ema_decay
+    )
     straight = train_model(data, cfg, tmp_path / "straight")
     epochs_done = []
 
@@ -127,3 +131,32 @@ def test_resume_continues_the_same_run(data, tmp_path):
     resumed = train_model(data, cfg, folder, resume=True)
     assert resumed.epochs_run == 3 and resumed.stopped_reason == "max_epochs"
     assert [h["val_loss"] for h in resumed.history] == [h["val_loss"] for h in straight.history]
+
+
+def test_the_weight_average_is_what_is_scored_and_saved(data, tmp_path):
+    cfg = dataclasses.replace(FAST, epochs=2)
+    plain = train_model(data, cfg, tmp_path / "plain")
+    averaged = train_model(data, dataclasses.replace(cfg, ema_decay=0.9), tmp_path / "averaged")
+    # the same training steps (same seed), scored through another set of weights
+    assert [h["train_loss"] for h in averaged.history] == [h["train_loss"] for h in plain.history]
+    assert [h["val_loss"] for h in averaged.history] != [h["val_loss"] for h in plain.history]
+    stored = load_model(tmp_path / "averaged")
+    _, val_idx = split_by_segment(data.segment, cfg.val_fraction, cfg.seed)
+    t, _ = predict_stored(stored, data.images[val_idx])
+    recorded = averaged.val_metrics["translation_error_m"]["mean"]
+    assert np.linalg.norm(t - data.t_xyz_m[val_idx], axis=1).mean() == pytest.approx(recorded, rel=1e-4)
+
+
+def test_weight_average_by_hand():
+    net = torch.nn.Linear(1, 1, bias=False)
+    with torch.no_grad():
+        net.weight.fill_(1.0)
+    average = WeightAverage(net, decay=0.9)
+    assert average.decay_at(0) == pytest.approx(0.1) and average.decay_at(10_000) == 0.9  # warm-up
+    with torch.no_grad():
+        net.weight.fill_(3.0)
+    average.update(step=10_000)  # 0.9 * 1 + 0.1 * 3
+    assert float(average.net.weight.detach()) == pytest.approx(1.2)
+    assert float(net.weight.detach()) == 3.0  # the training net is untouched
+    with pytest.raises(ValueError, match="decay"):
+        WeightAverage(net, decay=1.0)

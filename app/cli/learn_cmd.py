@@ -6,7 +6,8 @@
     eval  --model MODEL_DIR --dataset DIR [DIR ...] [--record] [--json]
     eval  --table [--models-root models] [--json]
 
-Training settings start from the profile's [train] section; flags override them. Progress goes to
+Training settings start from the profile's [train] section with its [family_train.<family>] keys for
+the datasets' family on top; flags override both. Progress goes to
 stderr (logging); with --json the result is one JSON object, the last line on stdout.
 """
 
@@ -71,10 +72,12 @@ def _add_model_location(parser: argparse.ArgumentParser, out_flag: bool) -> None
     parser.add_argument("--models-root", default="models", help="model store root (default: models)")
 
 
-def _train_config(args: argparse.Namespace) -> Any:
+def _train_config(args: argparse.Namespace, family: str | None) -> Any:
+    """The profile's [train] with its [family_train.<family>] keys, then the flags, on top."""
     from app.config.loader import load_profile
+    from app.config.schema import train_config_for
 
-    cfg = load_profile(args.profile).train
+    cfg = train_config_for(load_profile(args.profile), family)
     overrides = {
         field: getattr(args, flag) for flag, field in _OVERRIDES.items() if getattr(args, flag) is not None
     }
@@ -104,11 +107,13 @@ def _train(args: argparse.Namespace) -> int:
     from app.learn.model import parse_arch
     from app.learn.train import train_model
 
-    cfg = _train_config(args)
+    cfg = _train_config(args, args.family)
     # a typo fails now, not after loading the data
     parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     data = load_for_training(args.dataset)
     folder, names = _model_dir(args, data.metas)
+    cfg = _train_config(args, names.get("family") or _common_family(data.metas))
+    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     result = train_model(data, cfg, folder, resume=args.resume, metadata=names)
     summary = {"ok": True, **result.summary()}
     m = result.val_metrics
@@ -118,6 +123,11 @@ def _train(args: argparse.Namespace) -> int:
         + _metrics_text(m, "validation")
     )
     return emit(args, summary, human)
+
+
+def _common_family(metas: list[dict[str, Any]]) -> str | None:
+    found = {m.get("family") for m in metas}
+    return found.pop() if len(found) == 1 else None
 
 
 def _metrics_text(m: dict[str, Any], what: str) -> str:

@@ -6,6 +6,8 @@ Later capabilities add their own sections here (collection, training, controller
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass, field
 
 from app.config.fields import choice, num, rects, section, text, vec
@@ -114,6 +116,13 @@ class TrainConfig:
         (512, 256, 128), 8, 4096, "the three hidden fully connected layers' widths (the paper's 4 FC layers)"
     )
     rotation_loss_weight: float = num(0.01, 0.0, 100.0, "loss = MSE(t, m) + weight * MSE(rotation)")
+    ema_decay: float = num(
+        0.0,
+        0.0,
+        0.9999,
+        "score and save a moving average of the weights with this decay per step (0.999 = about the"
+        " last 1,000 steps); 0 = off, the paper's recipe",
+    )
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
     augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
     augment_shift_px: int = num(0, 0, 16, "random image shift up to this many input pixels, 0 = off")
@@ -131,6 +140,32 @@ class TrainConfig:
     val_fraction: float = num(0.2, 0.05, 0.5, "share of trajectory segments held out for validation")
     device: str = choice("auto", ("auto", "cpu", "cuda"), "auto: CUDA when available")
     cpu_threads: int = num(0, 0, 256, "torch CPU threads; 0 = all cores up to 8 (fix it to reproduce)")
+
+
+def _overrides_of(cls: type, name: str, doc: str) -> type:
+    """A dataclass with ``cls``'s fields, each optional (None = keep the base section's value), with the
+    same allowed ranges: one table may change any key of another without repeating its schema."""
+    hints = typing.get_type_hints(cls)
+    fields = [
+        (f.name, hints[f.name] | None, field(default=None, metadata=f.metadata))
+        for f in dataclasses.fields(cls)
+    ]
+    return dataclasses.make_dataclass(name, fields, frozen=True, namespace={"__doc__": doc})
+
+
+TrainOverrides = _overrides_of(
+    TrainConfig, "TrainOverrides", "[family_train.<family>]: [train] keys that differ for one family's models"
+)
+
+
+@dataclass(frozen=True)
+class FamilyTrainConfig:
+    """[family_train.planar], [.planar_rot], [.cone], [.cone_rot]: per-family changes to [train]."""
+
+    planar: TrainOverrides = section(TrainOverrides)  # type: ignore[valid-type]
+    planar_rot: TrainOverrides = section(TrainOverrides)  # type: ignore[valid-type]
+    cone: TrainOverrides = section(TrainOverrides)  # type: ignore[valid-type]
+    cone_rot: TrainOverrides = section(TrainOverrides)  # type: ignore[valid-type]
 
 
 @dataclass(frozen=True)
@@ -281,9 +316,20 @@ class Profile:
     scene: SceneConfig = section(SceneConfig)
     sim: SimConfig = section(SimConfig)
     train: TrainConfig = section(TrainConfig)
+    family_train: FamilyTrainConfig = section(FamilyTrainConfig)
     teach: TeachConfig = section(TeachConfig)
     collect: CollectConfig = section(CollectConfig)
     controller: ControllerConfig = section(ControllerConfig)
     trials: TrialsConfig = section(TrialsConfig)
     source_path: str = ""
     source_hash: str = ""
+
+
+def train_config_for(profile: Profile, family: str | None) -> TrainConfig:
+    """[train] with the family's [family_train.<family>] keys on top (``family`` as datasets name it:
+    "cone-rot"; None or an unknown family: [train] as it is)."""
+    overrides = getattr(profile.family_train, (family or "").replace("-", "_"), None)
+    if overrides is None:
+        return profile.train
+    changed = {k: v for k, v in dataclasses.asdict(overrides).items() if v is not None}
+    return dataclasses.replace(profile.train, **changed)

@@ -1,6 +1,7 @@
 """Resumable training checkpoints: one safetensors file, written atomically after every epoch.
 
-It holds the current weights (``model.*``), the best weights so far (``best.*``), Adam's moments
+It holds the current weights (``model.*``), the best weights so far (``best.*``), the weight average
+when ``[train] ema_decay`` keeps one (``average.*``), Adam's moments
 (``opt.<i>.*``) and, in the file's metadata, a JSON state (epoch, history, lr, plateau counters, the
 settings and dataset hash it belongs to). One file means a kill leaves either the previous epoch's
 checkpoint or this one, never a mix; no pickle is involved.
@@ -28,12 +29,15 @@ def save_checkpoint(
     best_state: dict[str, torch.Tensor],
     optimizer: torch.optim.Optimizer,
     state: dict[str, Any],
+    average: torch.nn.Module | None = None,
 ) -> Path:
     tensors: dict[str, torch.Tensor] = {}
-    for key, value in net.state_dict().items():
-        tensors[f"model.{key}"] = value.detach().cpu().contiguous()
-    for key, value in best_state.items():
-        tensors[f"best.{key}"] = value.detach().cpu().contiguous()
+    groups = {"model": net.state_dict(), "best": best_state}
+    if average is not None:
+        groups["average"] = average.state_dict()
+    for group, values in groups.items():
+        for key, value in values.items():
+            tensors[f"{group}.{key}"] = value.detach().cpu().contiguous()
     for index, slots in optimizer.state_dict()["state"].items():
         for name, value in slots.items():
             tensors[f"opt.{index}.{name}"] = torch.as_tensor(value).detach().cpu().contiguous()
@@ -45,11 +49,11 @@ def save_checkpoint(
 
 
 def load_checkpoint(path: Path) -> tuple[dict[str, Any], dict[str, dict[str, torch.Tensor]]]:
-    """(JSON state, {"model": ..., "best": ..., "opt": {"<i>.<name>": tensor}})."""
+    """(JSON state, {"model": ..., "best": ..., "average": ..., "opt": {"<i>.<name>": tensor}})."""
     try:
         with safe_open(str(path), framework="pt") as f:
             state = json.loads((f.metadata() or {})["state"])
-            groups: dict[str, dict[str, torch.Tensor]] = {"model": {}, "best": {}, "opt": {}}
+            groups: dict[str, dict[str, torch.Tensor]] = {"model": {}, "best": {}, "average": {}, "opt": {}}
             for key in f.keys():  # noqa: SIM118 - safe_open is not a mapping
                 prefix, rest = key.split(".", 1)
                 groups[prefix][rest] = f.get_tensor(key)

@@ -4,9 +4,10 @@ Loss (per sample) = MSE(translation, metres) + w * MSE(rotation head), w = 0.01 
 (``[train] rotation_loss_weight``), q and -q scored alike. The network learns translation in normalised
 units, so the optimiser sees that loss divided by the label variance: the same minimum, better
 conditioned; logs and curves show the loss in the paper's units. Adam at 1e-4, halved when validation
-stalls, early stopping, validation split by trajectory segment. A seed gives a reproducible CPU run:
-fixed threads, deterministic algorithms, and every epoch reseeds its shuffling, dropout and augmentation
-from (seed, epoch), so a resumed run is the same run.
+stalls, early stopping, validation split by trajectory segment; optionally the weights' moving average
+is scored and saved instead (``[train] ema_decay``, app/learn/averaging.py). A seed gives a
+reproducible CPU run: fixed threads, deterministic algorithms, and every epoch reseeds its shuffling,
+dropout and augmentation from (seed, epoch), so a resumed run is the same run.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import torch
 
 from app.errors import ConfigError
 from app.learn.augment import augment_batch
+from app.learn.averaging import WeightAverage
 from app.learn.model import ArchSpec, build_model, init_output_bias, parse_arch
 from app.learn.preprocess import normalise_inplace
 from app.learn.rotations import rotation_loss
@@ -157,7 +159,8 @@ def train_model(
         net = build_model(spec).to(device)
         init_output_bias(net, prep.train_rot.mean(dim=0))
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-        run = Run(cfg, spec, prep, data, net, optimizer, Path(model_dir), device, threads)
+        average = WeightAverage(net, cfg.ema_decay) if cfg.ema_decay > 0 else None
+        run = Run(cfg, spec, prep, data, net, optimizer, Path(model_dir), device, threads, average)
         load_resume_state(run, resume)
         log.info(
             "training %s at %d px on %s, torch threads %d: %d train / %d validation samples, epochs %d..%d",
@@ -216,7 +219,8 @@ def _train_epoch(run: Run, epoch: int, stop_requested: Callable[[], bool] | None
     n = len(prep.train_idx)
     order = torch.randperm(n, generator=generator).to(prep.train_images.device)
     total = 0.0
-    for start in range(0, n, cfg.batch_size):
+    first_step = (epoch - 1) * math.ceil(n / cfg.batch_size)
+    for step, start in enumerate(range(0, n, cfg.batch_size), start=first_step):
         if stop_requested is not None and stop_requested():
             return None
         idx = order[start : start + cfg.batch_size]
@@ -231,6 +235,8 @@ def _train_epoch(run: Run, epoch: int, stop_requested: Callable[[], bool] | None
         run.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         run.optimizer.step()
+        if run.average is not None:
+            run.average.update(step)
         total += float(loss.detach()) * len(idx)
     mean = total / max(n, 1)
     if not math.isfinite(mean):

@@ -15,6 +15,7 @@ import torch
 
 from app.dataset.check import label_ranges
 from app.errors import ModelError
+from app.learn.averaging import WeightAverage
 from app.learn.checkpoint import CHECKPOINT_FILE, load_checkpoint, restore_optimizer, save_checkpoint
 from app.learn.curves import plot_loss_curve
 from app.learn.metrics import pose_metrics
@@ -53,7 +54,7 @@ class Progress:
         improved = val_loss < self.best_val_loss
         if improved:
             self.best_val_loss, self.best_epoch = val_loss, epoch
-            self.best_state = {k: v.detach().clone() for k, v in run.net.state_dict().items()}
+            self.best_state = {k: v.detach().clone() for k, v in run.scored_net.state_dict().items()}
         if val_loss < self.plateau_ref * (1.0 - cfg.min_delta):
             self.plateau_ref, self.bad_epochs, self.since_best = val_loss, 0, 0
             return improved
@@ -81,7 +82,8 @@ class Progress:
             "arch": run.spec.to_dict(),
             "normalisation": run.prep.norm.to_dict(),
         }
-        save_checkpoint(run.folder, run.net, self.best_state, run.optimizer, state)
+        average = run.average.net if run.average is not None else None
+        save_checkpoint(run.folder, run.net, self.best_state, run.optimizer, state, average)
 
 
 @dataclass
@@ -97,7 +99,13 @@ class Run:
     folder: Path
     device: str
     threads: int
+    average: WeightAverage | None = None  # [train] ema_decay > 0: scored and saved instead of net
     progress: Progress = field(default_factory=Progress)
+
+    @property
+    def scored_net(self) -> PoseNet:
+        """The network that validation scores and the store receives."""
+        return self.average.net if self.average is not None else self.net  # type: ignore[return-value]
 
     @property
     def loss_scale_m2(self) -> float:
@@ -125,6 +133,8 @@ def load_resume_state(run: Run, resume: bool) -> None:
     state, groups = load_checkpoint(path)
     _check_same_run(path, state, run.cfg, run.data.content_hash)
     run.net.load_state_dict(groups["model"])
+    if run.average is not None:
+        run.average.net.load_state_dict(groups["average"])
     restore_optimizer(run.optimizer, {k: v.to(run.device) for k, v in groups["opt"].items()}, state["lr"])
     log.info("resuming %s from epoch %d (best %d)", run.spec.name, state["epoch"], state["best_epoch"])
     run.progress = Progress(
@@ -160,9 +170,10 @@ def _check_same_run(path: Path, state: dict[str, Any], cfg: TrainConfig, content
         )
 
 
-def evaluate_prepared(run: Run) -> tuple[float, dict[str, Any]]:
-    """Validation loss (normalised units) and the paper's metrics on the validation split."""
-    net, prep = run.net, run.prep
+def evaluate_prepared(run: Run, net: PoseNet | None = None) -> tuple[float, dict[str, Any]]:
+    """Validation loss (normalised units) and the paper's metrics on the validation split of ``net``
+    (default: the scored net, the weight average when there is one)."""
+    net, prep = net if net is not None else run.scored_net, run.prep
     net.eval()
     t_out, r_out = [], []
     with torch.inference_mode():
@@ -186,7 +197,7 @@ def save_state(run: Run, reason: str, metadata: dict[str, Any]) -> TrainResult:
         raise ModelError(f"training stopped ({reason}) before its first epoch completed: no model written")
     run.net.load_state_dict(progress.best_state)
     round_to_stored_dtype(run.net, run.cfg.weights_dtype)
-    _, val_metrics = evaluate_prepared(run)
+    _, val_metrics = evaluate_prepared(run, run.net)
     meta = _model_metadata(run, reason, val_metrics, metadata)
     save_model(run.folder, run.net.to("cpu").eval(), run.prep.norm, meta, run.cfg.weights_dtype)
     title = f"{meta['object']}/{meta['family']} {run.spec.name}"

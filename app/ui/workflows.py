@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import train_config_for
 from app.control.collect import CollectResult, collect
 from app.control.collect_run import open_writer, read_run_meta, resume_writer
 from app.control.p0_store import (
@@ -236,17 +237,18 @@ class TrainOutcome:
 
 
 def train_job(session: Any, dataset_dirs: list[str], **overrides: Any) -> TrainOutcome:
-    """Train on ``dataset_dirs`` with the profile's [train] section and ``overrides``; the stop key
-    ends it after the current batch (the best epoch so far is stored)."""
+    """Train on ``dataset_dirs`` with the profile's [train] section, the family's [family_train.<family>]
+    keys and ``overrides`` on top; the stop key ends it after the current batch (the best epoch so far
+    is stored)."""
     from app.learn.evaluate import format_table, results_table
     from app.learn.train import train_model
 
     if not dataset_dirs:
         raise DatasetError("select at least one dataset to train on")
-    cfg = dataclasses.replace(session.profile.train, **overrides)
     with session.jobs.run("train", motion=False) as job:
         data = load_for_training(dataset_dirs)
         folder, names = model_dir_for(session.models_root, data.metas)
+        cfg = dataclasses.replace(train_config_for(session.profile, names["family"]), **overrides)
         job.progress = folder
         result = train_model(
             data, cfg, folder, callback=job.history.append, stop_requested=session.stop_event.is_set,

@@ -38,14 +38,15 @@ class TrainPane(Pane):
         with Horizontal(id="train-top"):
             yield SelectionList[str](id="train-datasets")
             with Vertical(id="train-form"):
+                # blank = the profile's value for the datasets' family ([train] + [family_train.<family>])
                 for label, wid, value in (
-                    ("epochs", "train-epochs", cfg.epochs),
-                    ("input px", "train-size", cfg.input_size_px),
-                    ("threads", "train-threads", threads),
+                    ("epochs", "train-epochs", ""),
+                    ("input px", "train-size", ""),
+                    ("threads", "train-threads", str(threads)),
                 ):
                     with Horizontal(classes="row"):
                         yield Label(label, classes="label")
-                        yield Input(str(value), id=wid, type="integer")
+                        yield Input(value, id=wid, type="integer", placeholder="profile")
                 yield Button("Train (n)", id="train-start", variant="primary")
         with Horizontal(id="train-bottom"):
             yield LossPlot(id="train-plot")
