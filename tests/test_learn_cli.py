@@ -62,6 +62,20 @@ def test_train_then_eval_then_table(tmp_path, capsys, dataset_dirs):
     assert "synthetic (m / rad)" in text and text.splitlines()[2].startswith("cube")
 
 
+def test_train_takes_the_family_train_table_of_the_family_it_trains(tmp_path, capsys, dataset_dirs):
+    profile = tmp_path / "p.toml"
+    profile.write_text('extends = "sim"\n[family_train.planar]\ninput_size_px = 32\nema_decay = 0.5\n')
+    out = tmp_path / "models"
+    code, result = run_json(capsys, [
+        "train", "--dataset", str(dataset_dirs[0]), "--epochs", "1", "--batch-size", "16", "--threads", "1",
+        "--object", "cube", "--family", "planar", "--models-root", str(out), "--profile", str(profile),
+        "--json",
+    ])  # fmt: skip
+    assert code == 0 and result["input_size_px"] == 32  # [train]'s is 64
+    config = json.loads((out / "cube" / "planar" / META_FILE).read_text())["training"]["config"]
+    assert config["ema_decay"] == 0.5
+
+
 def test_errors_are_clear_json(tmp_path, capsys, dataset_dirs):
     train_dir, _ = dataset_dirs
     code, result = run_json(

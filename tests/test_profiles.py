@@ -122,3 +122,23 @@ def test_a_profile_extends_another_key_by_key(tmp_path):
     with pytest.raises(ConfigError, match="must be a profile name"):
         load_profile(write(tmp_path, "extends = 3\n"))
     assert load_profile("emulated").controller == load_profile("sim").controller  # extends = "sim"
+
+
+def test_a_family_train_table_changes_train_keys_for_that_family_only(tmp_path):
+    from app.config.schema import train_config_for
+
+    text = "[train]\nlr = 0.001\ninput_size_px = 32\n"
+    text += "[family_train.cone_rot]\ninput_size_px = 48\nema_decay = 0.99\n"
+    profile = load_profile(write(tmp_path, text))
+    cone_rot = train_config_for(profile, "cone-rot")
+    assert (cone_rot.input_size_px, cone_rot.ema_decay, cone_rot.lr) == (48, 0.99, 0.001)  # lr from [train]
+    assert train_config_for(profile, "cone") == profile.train == train_config_for(profile, None)
+    assert train_config_for(profile, "synthetic") == profile.train  # no table for it: [train] as it is
+    with pytest.raises(ConfigError, match=r"family_train\.cone_rot\.input_size_px = 4 .*allowed \[16, 512\]"):
+        load_profile(write(tmp_path, "[family_train.cone_rot]\ninput_size_px = 4\n"))
+    with pytest.raises(
+        ConfigError, match=r"unknown key 'family_train\.conerot'.*allowed keys here: cone, cone_rot"
+    ):
+        load_profile(write(tmp_path, "[family_train.conerot]\nlr = 0.01\n"))
+    with pytest.raises(ConfigError, match=r"family_train\.planar\.arch = 3 has the wrong type"):
+        load_profile(write(tmp_path, "[family_train.planar]\narch = 3\n"))
