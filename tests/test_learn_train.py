@@ -14,6 +14,7 @@ from app.config.schema import TrainConfig
 from app.dataset import load_for_training
 from app.errors import ModelError
 from app.learn.averaging import WeightAverage
+from app.learn.calibration import uncalibrated
 from app.learn.checkpoint import CHECKPOINT_FILE
 from app.learn.inference import PoseCorrector, predict_stored
 from app.learn.metrics import label_spread, rotation_errors_rad
@@ -81,11 +82,12 @@ def test_inference_on_camera_frames_equals_the_training_pipeline(data, trained):
     loaded = load_model(result.model_dir, input_size_px=32)
     # the training pipeline: the validation tensors prepare() cached, through the trained network
     prep = prepare(data, 32, "quat", FAST.val_fraction, FAST.seed, "cpu")
-    assert prep.norm == loaded.norm
+    assert prep.norm == uncalibrated(loaded.norm)  # the statistics; the output calibration came after
+    assert loaded.norm.t_gain != (1.0, 1.0, 1.0)  # it was fitted, and decoding below applies it
     idx = prep.val_idx[:12]
     with torch.inference_mode():
         t_norm, rot = loaded.net(prep.val_images[:12])
-    t_train, q_train = outputs_to_pose(t_norm, rot, "quat", prep.norm)
+    t_train, q_train = outputs_to_pose(t_norm, rot, "quat", loaded.norm)
     # inference: raw 320x240 frames, one at a time
     labels = synthetic_labels(SEGMENTS, FRAMES, DATA_SEED)
     corrector = PoseCorrector(loaded)

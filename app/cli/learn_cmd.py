@@ -5,6 +5,7 @@
           [--out MODEL_DIR | --object NAME --family F] [--seed S] [--resume] [--json]
     eval  --model MODEL_DIR --dataset DIR [DIR ...] [--record] [--json]
     eval  --table [--models-root models] [--json]
+    calibrate --model MODEL_DIR | --object NAME --family F  [--json]
 
 Training settings start from the profile's [train] section with its [family_train.<family>] keys for
 the datasets' family on top; flags override both. Progress goes to
@@ -62,6 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_model_location(ev, out_flag=False)
     add_common(ev, profile=False)
     ev.set_defaults(func=_eval)
+
+    cal = subparsers.add_parser(
+        "calibrate", help="fit a model's output calibration on its validation split (models made before it)"
+    )
+    cal.add_argument("--model", metavar="MODEL_DIR", help="model folder (holds model.json)")
+    _add_model_location(cal, out_flag=False)
+    add_common(cal, profile=False)
+    cal.set_defaults(func=_calibrate)
 
 
 def _add_model_location(parser: argparse.ArgumentParser, out_flag: bool) -> None:
@@ -128,6 +137,23 @@ def _train(args: argparse.Namespace) -> int:
 def _common_family(metas: list[dict[str, Any]]) -> str | None:
     found = {m.get("family") for m in metas}
     return found.pop() if len(found) == 1 else None
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from app.learn.recalibrate import recalibrate
+
+    if bool(args.model) == bool(args.object and args.family):
+        raise ConfigError("calibrate needs --model MODEL_DIR or --object NAME --family F (one of them)")
+    folder = Path(args.model) if args.model else Path(args.models_root) / args.object / args.family
+    record = recalibrate(folder)
+    fit = record["fit"]
+    skipped = "".join(f"\n  {axis} left alone: {why}" for axis, why in fit["skipped"].items())
+    human = (
+        f"model {folder}: translation gain {', '.join(f'{g:.3f}' for g in fit['t_gain'])}, offset "
+        f"{', '.join(f'{1e3 * o:+.2f}' for o in fit['t_offset_m'])} mm; yaw gain {fit['yaw_gain']:.3f}"
+        + skipped
+    )
+    return emit(args, {"ok": True, "model_dir": str(folder), **record}, human)
 
 
 def _metrics_text(m: dict[str, Any], what: str) -> str:

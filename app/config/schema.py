@@ -123,6 +123,13 @@ class TrainConfig:
         "score and save a moving average of the weights with this decay per step (0.999 = about the"
         " last 1,000 steps); 0 = off, the paper's recipe",
     )
+    calibrate_outputs: bool = field(
+        default=True,
+        metadata={
+            "doc": "after training, fit a gain (and offset) per translation axis and on the yaw on the "
+            "validation split, applied on output (app/learn/calibration.py); false = the paper's raw outputs"
+        },
+    )
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
     augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
     augment_shift_px: int = num(0, 0, 16, "random image shift up to this many input pixels, 0 = off")

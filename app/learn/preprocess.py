@@ -37,9 +37,17 @@ class Normalisation:
     t_mean_m: tuple[float, float, float]
     t_scale_m: float
     tool_mask: tuple[float, ...] = ()  # x0, y0, x1, y1 image fractions per rectangle ([train] tool_mask)
+    # output calibration, fitted after training (calibration.py): t = t_gain * t_decoded + t_offset_m per
+    # axis, yaw = yaw_gain * decoded yaw (the yaw head); identity for models made before it existed
+    t_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    t_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_gain: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "t_gain": list(self.t_gain),
+            "t_offset_m": list(self.t_offset_m),
+            "yaw_gain": self.yaw_gain,
             "tool_mask": list(self.tool_mask),
             "input_size_px": self.input_size_px,
             "storage_size_px": list(self.storage_size_px),
@@ -59,6 +67,9 @@ class Normalisation:
             t_mean_m=tuple(float(v) for v in data["t_mean_m"]),
             t_scale_m=float(data["t_scale_m"]),
             tool_mask=tuple(float(v) for v in data.get("tool_mask", ())),  # models made before: none
+            t_gain=tuple(float(v) for v in data.get("t_gain", (1.0, 1.0, 1.0))),  # before: uncalibrated
+            t_offset_m=tuple(float(v) for v in data.get("t_offset_m", (0.0, 0.0, 0.0))),
+            yaw_gain=float(data.get("yaw_gain", 1.0)),
         )
 
 
@@ -149,7 +160,9 @@ def translation_to_target(t_xyz_m: np.ndarray, norm: Normalisation) -> np.ndarra
 
 
 def translation_from_output(t_norm: np.ndarray, norm: Normalisation) -> np.ndarray:
-    return np.asarray(t_norm, dtype=np.float64) * norm.t_scale_m + np.array(norm.t_mean_m)
+    """The network's translation output in metres, with the output calibration applied."""
+    t_m = np.asarray(t_norm, dtype=np.float64) * norm.t_scale_m + np.array(norm.t_mean_m)
+    return t_m * np.array(norm.t_gain) + np.array(norm.t_offset_m)
 
 
 __all__ = [
@@ -169,7 +182,10 @@ __all__ = [
 def outputs_to_pose(
     t_norm: torch.Tensor, rotation_head: torch.Tensor, representation: str, norm: Normalisation
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Network outputs -> (t_xyz_m (N, 3), q_wxyz (N, 4) canonical unit): training and inference share it."""
+    """Network outputs -> (t_xyz_m (N, 3), q_wxyz (N, 4) canonical unit), the output calibration applied:
+    training, evaluation and inference share it."""
     t_m = translation_from_output(t_norm.detach().to("cpu", torch.float64).numpy(), norm)
-    q = decode_rotation(rotation_head.detach().to("cpu", torch.float64).numpy(), representation)
+    q = decode_rotation(
+        rotation_head.detach().to("cpu", torch.float64).numpy(), representation, norm.yaw_gain
+    )
     return t_m, q

@@ -113,15 +113,16 @@ def encode_rotation(q_wxyz: np.ndarray, representation: str) -> np.ndarray:
     raise ValueError(f"unknown rotation representation {representation!r}")
 
 
-def decode_rotation(head: np.ndarray, representation: str) -> np.ndarray:
-    """(N, k) rotation-head outputs -> (N, 4) canonical unit quaternions."""
+def decode_rotation(head: np.ndarray, representation: str, yaw_gain: float = 1.0) -> np.ndarray:
+    """(N, k) rotation-head outputs -> (N, 4) canonical unit quaternions; the yaw head's angle is
+    multiplied by ``yaw_gain`` (the output calibration, app/learn/calibration.py)."""
     head = np.asarray(head, dtype=np.float64)
     if representation == "quat":
         return canonical_quats(head)
     if representation == "rot6d":
         return matrices_to_quats(gram_schmidt_np(head))
     if representation == "yaw":
-        yaw = np.arctan2(head[..., 0], head[..., 1])
+        yaw = np.arctan2(head[..., 0], head[..., 1]) * yaw_gain
         zeros = np.zeros_like(yaw)
         return canonical_quats(np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=-1))
     raise ValueError(f"unknown rotation representation {representation!r}")

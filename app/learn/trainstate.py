@@ -16,6 +16,7 @@ import torch
 from app.dataset.check import label_ranges
 from app.errors import ModelError
 from app.learn.averaging import WeightAverage
+from app.learn.calibration import calibrated, fit_output_calibration
 from app.learn.checkpoint import CHECKPOINT_FILE, load_checkpoint, restore_optimizer, save_checkpoint
 from app.learn.curves import plot_loss_curve
 from app.learn.metrics import pose_metrics
@@ -173,7 +174,12 @@ def _check_same_run(path: Path, state: dict[str, Any], cfg: TrainConfig, content
 def evaluate_prepared(run: Run, net: PoseNet | None = None) -> tuple[float, dict[str, Any]]:
     """Validation loss (normalised units) and the paper's metrics on the validation split of ``net``
     (default: the scored net, the weight average when there is one)."""
-    net, prep = net if net is not None else run.scored_net, run.prep
+    loss, t_m, q = _predict_validation(run, net if net is not None else run.scored_net)
+    return loss, pose_metrics(t_m, q, run.prep.val_t_m, run.prep.val_q)
+
+
+def _predict_validation(run: Run, net: PoseNet) -> tuple[float, np.ndarray, np.ndarray]:
+    prep = run.prep
     net.eval()
     t_out, r_out = [], []
     with torch.inference_mode():
@@ -185,7 +191,21 @@ def evaluate_prepared(run: Run, net: PoseNet | None = None) -> tuple[float, dict
         loss_t = ((t_pred - prep.val_t) ** 2).mean(dim=1)
         loss = (loss_t + run.rot_weight * rotation_loss(rot_pred, prep.val_rot, run.spec.rotation)).mean()
     t_m, q = outputs_to_pose(t_pred, rot_pred, run.spec.rotation, prep.norm)
-    return float(loss), pose_metrics(t_m, q, prep.val_t_m, prep.val_q)
+    return float(loss), t_m, q
+
+
+def _calibrate(run: Run) -> dict[str, Any]:
+    """Fit the output calibration on the validation split (app/learn/calibration.py); it becomes part of
+    the normalisation the model is saved with. Returns the validation metrics before it."""
+    prep = run.prep
+    _, t_m, q = _predict_validation(run, run.net)
+    before = pose_metrics(t_m, q, prep.val_t_m, prep.val_q)
+    cal = fit_output_calibration(t_m, q, prep.val_t_m, prep.val_q, run.spec.rotation)
+    run.prep = dataclasses.replace(prep, norm=calibrated(prep.norm, cal))
+    log.info(
+        "output calibration: t gain %s, offset %s m, yaw gain %.4f", cal.t_gain, cal.t_offset_m, cal.yaw_gain
+    )
+    return {"fit": cal.to_dict(), "fitted_on": "validation split", "validation_before": before}
 
 
 def save_state(run: Run, reason: str, metadata: dict[str, Any]) -> TrainResult:
@@ -197,8 +217,11 @@ def save_state(run: Run, reason: str, metadata: dict[str, Any]) -> TrainResult:
         raise ModelError(f"training stopped ({reason}) before its first epoch completed: no model written")
     run.net.load_state_dict(progress.best_state)
     round_to_stored_dtype(run.net, run.cfg.weights_dtype)
+    calibration = _calibrate(run) if run.cfg.calibrate_outputs else None
     _, val_metrics = evaluate_prepared(run, run.net)
     meta = _model_metadata(run, reason, val_metrics, metadata)
+    if calibration is not None:
+        meta["calibration"] = calibration
     save_model(run.folder, run.net.to("cpu").eval(), run.prep.norm, meta, run.cfg.weights_dtype)
     title = f"{meta['object']}/{meta['family']} {run.spec.name}"
     plot_loss_curve(progress.history, run.folder / CURVE_FILE, title=title)

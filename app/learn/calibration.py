@@ -1,0 +1,86 @@
+"""Output calibration: a per-axis gain and offset on the translation, a gain on the yaw, fitted on the
+validation split after training and applied where outputs are decoded (``preprocess.outputs_to_pose``).
+
+Why: a regressor trained to the MSE answers towards the middle of its training range when an image is
+ambiguous, and these networks do it systematically. On the held-out sets the true offset was 5-12 %
+larger than the cone models' predicted one, and the true yaw 1-13 % larger than the predicted yaw. The
+straight-line fit of truth on prediction over frames the network never trained on removes that bias.
+Measured on the shipped models' held-out sets (bench/RESULTS.md, "Output calibration"). The fit is
+refused per axis where it cannot be trusted: the labels barely vary (a planar set's height, the yaw of
+a family without rotation) or there are too few frames. A gain outside ``GAIN_RANGE`` means the model
+is broken, not biased, so it is refused too. Translation takes gain and offset, the yaw only a gain:
+zero yaw is P0's own, and the fitted offsets did not carry over to the held-out sets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.learn.preprocess import Normalisation
+from app.learn.rotations import yaw_of_quats
+
+MIN_SAMPLES = 50
+MIN_T_STD_M = 0.001  # an axis whose labels spread less than this is left alone (a planar set's z)
+MIN_YAW_STD_RAD = math.radians(1.0)
+GAIN_RANGE = (0.8, 1.25)
+
+
+@dataclass(frozen=True)
+class OutputCalibration:
+    t_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    t_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_gain: float = 1.0
+    skipped: dict[str, str] = field(default_factory=dict)  # axis -> why it was left uncalibrated
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def uncalibrated(norm: Normalisation) -> Normalisation:
+    return dataclasses.replace(norm, t_gain=(1.0, 1.0, 1.0), t_offset_m=(0.0, 0.0, 0.0), yaw_gain=1.0)
+
+
+def calibrated(norm: Normalisation, cal: OutputCalibration) -> Normalisation:
+    return dataclasses.replace(norm, t_gain=cal.t_gain, t_offset_m=cal.t_offset_m, yaw_gain=cal.yaw_gain)
+
+
+def fit_output_calibration(
+    t_pred_m: np.ndarray, q_pred: np.ndarray, t_true_m: np.ndarray, q_true: np.ndarray, representation: str
+) -> OutputCalibration:
+    """Fit on uncalibrated predictions of held-back frames (the validation split)."""
+    n = len(t_pred_m)
+    if n < MIN_SAMPLES:
+        why = f"{n} validation frames (< {MIN_SAMPLES})"
+        return OutputCalibration(skipped={axis: why for axis in ("x", "y", "z", "yaw")})
+    gains, offsets, skipped = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], {}
+    for k, axis in enumerate("xyz"):
+        pred, true = t_pred_m[:, k], t_true_m[:, k]
+        if np.std(true) < MIN_T_STD_M:
+            skipped[axis] = f"labels spread {1e3 * np.std(true):.2f} mm (< {1e3 * MIN_T_STD_M:.0f} mm)"
+            continue
+        gain, offset = np.polyfit(pred, true, 1)
+        if not GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
+            skipped[axis] = f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
+            continue
+        gains[k], offsets[k] = float(gain), float(offset)
+    yaw_gain = 1.0
+    if representation != "yaw":
+        skipped["yaw"] = f"the {representation} head (only the yaw head is calibrated)"
+    else:
+        pred, true = yaw_of_quats(q_pred), yaw_of_quats(q_true)
+        if np.std(true) < MIN_YAW_STD_RAD:
+            skipped["yaw"] = f"labels spread {math.degrees(np.std(true)):.2f} deg (< 1 deg)"
+        else:
+            gain = float(pred @ true / max(float(pred @ pred), 1e-12))  # through zero: P0's yaw is 0
+            if GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
+                yaw_gain = gain
+            else:
+                skipped["yaw"] = (
+                    f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
+                )
+    return OutputCalibration(tuple(gains), tuple(offsets), yaw_gain, skipped)  # type: ignore[arg-type]

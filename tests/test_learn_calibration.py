@@ -1,0 +1,121 @@
+"""Output calibration: the fit on hand-made predictions, where decoding applies it, and refitting a stored
+model on its own validation split (``python -m app calibrate``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.config.schema import TrainConfig
+from app.dataset import load_for_training
+from app.errors import ModelError
+from app.learn.calibration import MIN_SAMPLES, fit_output_calibration
+from app.learn.preprocess import Normalisation, translation_from_output
+from app.learn.recalibrate import recalibrate
+from app.learn.rotations import decode_rotation, yaw_of_quats
+from app.learn.store import META_FILE, load_model, read_metadata
+from app.learn.synthetic import write_synthetic_dataset
+from app.learn.train import train_model
+
+
+def yaw_quats(yaw: np.ndarray) -> np.ndarray:
+    zeros = np.zeros_like(yaw)
+    return np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=1)
+
+
+def test_the_fit_recovers_a_known_shrinkage_and_leaves_flat_axes_alone():
+    rng = np.random.default_rng(0)
+    t_true = np.zeros((200, 3))
+    t_true[:, :2] = rng.uniform(-0.02, 0.02, (200, 2))  # z constant: a planar set
+    yaw_true = rng.uniform(-0.5, 0.5, 200)
+    t_pred = (t_true - np.array([0.001, -0.002, 0.0])) / np.array([1.1, 0.95, 1.0])
+    cal = fit_output_calibration(t_pred, yaw_quats(yaw_true / 1.05), t_true, yaw_quats(yaw_true), "yaw")
+    np.testing.assert_allclose(cal.t_gain, (1.1, 0.95, 1.0), atol=1e-9)
+    np.testing.assert_allclose(cal.t_offset_m, (0.001, -0.002, 0.0), atol=1e-9)
+    assert cal.yaw_gain == pytest.approx(1.05, abs=1e-9)
+    assert set(cal.skipped) == {"z"} and "0.00 mm" in cal.skipped["z"]
+    # a head without a yaw angle keeps its rotation; a gain far from 1 is a broken model: left alone
+    other = fit_output_calibration(t_true / 2.0, yaw_quats(yaw_true), t_true, yaw_quats(yaw_true), "quat")
+    assert (
+        other.t_gain == (1.0, 1.0, 1.0) and "outside" in other.skipped["x"] and "quat" in other.skipped["yaw"]
+    )
+    few = fit_output_calibration(
+        t_pred[:10], yaw_quats(yaw_true[:10]), t_true[:10], yaw_quats(yaw_true[:10]), "yaw"
+    )
+    assert few.t_gain == (1.0, 1.0, 1.0) and few.yaw_gain == 1.0 and f"< {MIN_SAMPLES}" in few.skipped["yaw"]
+
+
+def test_decoding_applies_the_calibration_and_old_models_decode_as_before():
+    old = {
+        "input_size_px": 32, "storage_size_px": [160, 120], "image_mean": [0.5] * 3, "image_std": [0.2] * 3,
+        "t_mean_m": [0.0, 0.0, 0.01], "t_scale_m": 0.01,
+    }  # fmt: skip
+    norm = Normalisation.from_dict(old)  # a model saved before the calibration existed
+    assert (norm.t_gain, norm.t_offset_m, norm.yaw_gain) == ((1.0, 1.0, 1.0), (0.0, 0.0, 0.0), 1.0)
+    cal = dataclasses.replace(norm, t_gain=(1.1, 1.0, 0.9), t_offset_m=(0.001, 0.0, 0.0), yaw_gain=1.5)
+    assert Normalisation.from_dict(cal.to_dict()) == cal
+    np.testing.assert_allclose(
+        translation_from_output(np.array([[1.0, 2.0, 3.0]]), norm), [[0.01, 0.02, 0.04]]
+    )
+    np.testing.assert_allclose(
+        translation_from_output(np.array([[1.0, 2.0, 3.0]]), cal), [[0.01 * 1.1 + 0.001, 0.02, 0.04 * 0.9]]
+    )
+    head = np.array([[math.sin(0.2), math.cos(0.2)]])
+    assert yaw_of_quats(decode_rotation(head, "yaw", yaw_gain=1.5))[0] == pytest.approx(0.3)
+
+
+@pytest.fixture(scope="module")
+def trained_pair(tmp_path_factory):
+    """The same run (same seed) twice: calibrated by training, and not (as models made before it)."""
+    root = tmp_path_factory.mktemp("calib")
+    folder = write_synthetic_dataset(root / "ds", segments=32, frames_per_segment=8, seed=7)
+    data = load_for_training([folder])
+    cfg = TrainConfig(
+        epochs=3, batch_size=16, lr=1e-3, input_size_px=32, seed=1, val_fraction=0.25, cpu_threads=1,
+        arch="paper+yaw", weights_dtype="float32",
+    )  # fmt: skip
+    by_training = train_model(data, cfg, root / "models" / "cube" / "calibrated").model_dir
+    before = train_model(data, dataclasses.replace(cfg, calibrate_outputs=False), root / "m" / "cube" / "raw")
+    return folder, by_training, before.model_dir
+
+
+def test_recalibrate_fits_what_training_fits_and_keeps_the_weights(trained_pair, tmp_path):
+    _, by_training, raw = trained_pair
+    meta_raw = read_metadata(raw)
+    assert "calibration" not in meta_raw and meta_raw["normalisation"].get("t_gain", [1.0] * 3) == [1.0] * 3
+    model = tmp_path / "cube" / "raw"
+    shutil.copytree(raw, model)
+    meta = json.loads((model / META_FILE).read_text())
+    meta["evaluations"] = [{"note": "made before the calibration"}]
+    (model / META_FILE).write_text(json.dumps(meta))
+    code = main(["calibrate", "--model", str(model), "--json"])
+    assert code == 0
+    refit, trained = load_model(model), load_model(by_training)  # the sha256 of the weights still matches
+    np.testing.assert_allclose(refit.norm.t_gain, trained.norm.t_gain, rtol=1e-5)
+    np.testing.assert_allclose(refit.norm.t_offset_m, trained.norm.t_offset_m, atol=1e-8)
+    assert refit.norm.yaw_gain == pytest.approx(trained.norm.yaw_gain, rel=1e-5)
+    skipped = [m.metadata["calibration"]["fit"]["skipped"] for m in (refit, trained)]
+    assert skipped[0].keys() == skipped[1].keys()  # the same axes left alone, for the same reasons
+    assert refit.metadata["evaluations_uncalibrated"] == [{"note": "made before the calibration"}]
+    assert "evaluations" not in refit.metadata
+    for meta in (refit.metadata, trained.metadata):
+        before, after = meta["calibration"]["validation_before"], meta["eval"]["validation"]
+        assert after["translation_error_m"]["mean"] <= before["translation_error_m"]["mean"]
+
+
+def test_recalibrate_refuses_a_model_whose_datasets_are_gone(trained_pair, tmp_path):
+    _, _, raw = trained_pair
+    model = tmp_path / "m"
+    shutil.copytree(raw, model)
+    meta = json.loads((model / META_FILE).read_text())
+    meta["datasets"]["paths"] = [str(tmp_path / "deleted")]
+    (model / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match=r"deleted is missing.*restore the datasets or retrain"):
+        recalibrate(model)
+    assert main(["calibrate"]) == 2  # neither --model nor --object/--family: a clear usage error
