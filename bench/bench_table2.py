@@ -2,6 +2,7 @@
 
     python bench/bench_table2.py [--models-root models] [--samples 400] [--train-dataset DIR]
                                  [--repeats 300] [--only FAMILY[,FAMILY]] [--held-out-root DIR]
+                                 [--held-out-set A|B]
 
 - held-out error: for every model of the store, a fresh dataset of its family collected on paths the
   model never saw (other zig-zag rows and yaw sweep, other cone start grid, heights and yaws, another
@@ -39,19 +40,29 @@ from app.learn.store import ModelStore, load_model
 from app.learn.train import train_from_dirs
 
 # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, start yaws drawn in 5
-# shares of the range; held out: 4 shares and another seed)
-HELD_OUT = {
-    "planar": {"side_m": 0.046, "rows": 4},
-    "planar-rot": {"side_m": 0.046, "rows": 4, "yaw_sweep_m": 0.061},
-    "cone": {"side_m": 0.044, "grid": 3, "heights": 4},
-    "cone-rot": {"side_m": 0.044, "grid": 3, "heights": 4, "yaw_steps": 4},
-}
+# shares of the range). Set A: 4 shares and another seed. Set B, a second test set made after the
+# models and their calibration were chosen on A: rows, starts and heights that neither the training
+# data nor A has, 3 yaw shares, a third seed.
+HELD_OUT_SETS = {
+    "A": (1, {
+        "planar": {"side_m": 0.046, "rows": 4},
+        "planar-rot": {"side_m": 0.046, "rows": 4, "yaw_sweep_m": 0.061},
+        "cone": {"side_m": 0.044, "grid": 3, "heights": 4},
+        "cone-rot": {"side_m": 0.044, "grid": 3, "heights": 4, "yaw_steps": 4},
+    }),
+    "B": (2, {
+        "planar": {"side_m": 0.044, "rows": 6},
+        "planar-rot": {"side_m": 0.044, "rows": 6, "yaw_sweep_m": 0.053},
+        "cone": {"side_m": 0.036, "grid": 3, "heights": 5},
+        "cone-rot": {"side_m": 0.036, "grid": 3, "heights": 5, "yaw_steps": 3},
+    }),
+}  # fmt: skip
 PAPER = (
     "paper Table 2 (real robot): translation 5.3-10 mm, rotation 2.5e-4-0.889 rad across objects x families"
 )
 
 
-def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
+def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: str = "A") -> Path:
     """Collect (or, when ``root`` already holds it, reuse) the held-out set of one object x family."""
     out = root / obj / family
     if (out / "meta.json").is_file():  # the collection is seeded: the same arguments give the same set
@@ -64,11 +75,12 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path) -> Path:
         )
     profile = bench_profile(obj, with_yaw=family.endswith("-rot"))
     field = FAMILY_FIELDS[family]
-    fam_cfg = dataclasses.replace(getattr(profile.collect, field), **HELD_OUT.get(family, {}))
+    seed, paths = HELD_OUT_SETS[held_out_set]
+    fam_cfg = dataclasses.replace(getattr(profile.collect, field), **paths.get(family, {}))
     profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{field: fam_cfg}))
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
-    writer = open_writer(cprofile, p0, family, n, 1, out, root / "data", "sim")
+    writer = open_writer(cprofile, p0, family, n, seed, out, root / "data", "sim")
     cell = open_cell(cprofile, render_size_px(cprofile)).twin
     try:
         collect(cell, cprofile, p0, family, n, writer, None, threading.Event())
@@ -122,6 +134,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=300)
     parser.add_argument("--only", default="", help="comma-separated families (default: every model)")
     parser.add_argument("--held-out-root", default=None, help="keep the held-out sets here and reuse them")
+    parser.add_argument(
+        "--held-out-set", choices=sorted(HELD_OUT_SETS), default="A", help="which paths (above)"
+    )
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-table2-"))
     held_out_root = Path(args.held_out_root) if args.held_out_root else work / "held_out"
@@ -129,7 +144,7 @@ def main() -> None:
     models = [m for m in ModelStore(args.models_root).list_models() if not only or m["family"] in only]
     rows = []
     for m in models:
-        ds = held_out_dataset(m["object"], m["family"], args.samples, held_out_root)
+        ds = held_out_dataset(m["object"], m["family"], args.samples, held_out_root, args.held_out_set)
         report = evaluate_dirs(m["path"], [ds])
         rows.append(
             {
@@ -147,6 +162,7 @@ def main() -> None:
             }
         )
     print(machine_line())
+    print(f"held-out set {args.held_out_set} ({held_out_root})")
     print(
         "\n| object | family | held-out samples | translation mean / median (mm) | rotation mean / median "
         "(rad) | accuracy 5 mm & 5 deg | latency p50 / p99 (ms) |"
