@@ -53,9 +53,10 @@ def main() -> None:
     print("|---|---|---|---|---|")
     print(row("all", np.ones(len(t), dtype=bool), t, q, data))
     z = data.t_xyz_m[:, 2]
-    edges = np.quantile(z, [0.0, 0.25, 0.5, 0.75, 1.0])
-    for lo, hi in itertools.pairwise(edges):
-        print(row(f"{1e3 * lo:.0f}-{1e3 * hi:.0f} mm above P0", (z >= lo) & (z <= hi), t, q, data))
+    if np.ptp(z) > 0.002:  # a planar set has one height: no height bands
+        edges = np.quantile(z, [0.0, 0.25, 0.5, 0.75, 1.0])
+        for lo, hi in itertools.pairwise(edges):
+            print(row(f"{1e3 * lo:.0f}-{1e3 * hi:.0f} mm above P0", (z >= lo) & (z <= hi), t, q, data))
     yaw = np.abs(yaw_deg(data.q_wxyz))
     for lo, hi in YAW_BANDS_DEG:
         sel = (yaw >= lo) & (yaw < hi)

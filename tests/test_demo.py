@@ -15,6 +15,7 @@ import pytest
 
 from app.cli import main
 from app.config import load_profile
+from app.config.schema import train_config_for
 from app.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile, ensure_twin_p0
 from app.demo_plots import convergence_stats, min_enclosing_ball
 from app.errors import ConfigError
@@ -109,6 +110,13 @@ def test_the_sim_profile_has_the_settings_the_shipped_models_were_made_with():
             section = getattr(section, name)
         for key, value in values.items():
             assert getattr(section, key) == value, f"profiles/sim.toml [{dotted}] {key}"
+
+
+@pytest.mark.parametrize("family", ["planar", "cone", "planar-rot", "cone-rot"])
+def test_the_demo_recipe_profile_trains_as_the_demo_does(family):
+    """``python -m app train --profile demo-recipe`` must reproduce the shipped models' recipe."""
+    demo = demo_profile(load_profile("sim"), PRESETS["default"], with_yaw=family.endswith("-rot"))
+    assert train_config_for(load_profile("demo-recipe"), family) == train_config_for(demo, family)
 
 
 def test_the_demo_refuses_a_real_cell_profile():
