@@ -31,19 +31,25 @@ def yaw_quats(yaw: np.ndarray) -> np.ndarray:
 
 def test_the_fit_recovers_a_known_shrinkage_and_leaves_flat_axes_alone():
     rng = np.random.default_rng(0)
-    t_true = np.zeros((200, 3))
-    t_true[:, :2] = rng.uniform(-0.02, 0.02, (200, 2))  # z constant: a planar set
+    t_true = np.stack(
+        [rng.uniform(-0.02, 0.02, 200), rng.uniform(-0.02, 0.02, 200), rng.uniform(0.04, 0.13, 200)], axis=1
+    )  # a cone set: x, y around P0, heights 40-130 mm above it
     yaw_true = rng.uniform(-0.5, 0.5, 200)
-    t_pred = (t_true - np.array([0.001, -0.002, 0.0])) / np.array([1.1, 0.95, 1.0])
+    # x, y, yaw shrunk towards P0 (zero); z towards the middle of its range
+    t_pred = np.stack([t_true[:, 0] / 1.1, t_true[:, 1] / 0.95, (t_true[:, 2] - 0.002) / 1.05], axis=1)
     cal = fit_output_calibration(t_pred, yaw_quats(yaw_true / 1.05), t_true, yaw_quats(yaw_true), "yaw")
-    np.testing.assert_allclose(cal.t_gain, (1.1, 0.95, 1.0), atol=1e-9)
-    np.testing.assert_allclose(cal.t_offset_m, (0.001, -0.002, 0.0), atol=1e-9)
-    assert cal.yaw_gain == pytest.approx(1.05, abs=1e-9)
-    assert set(cal.skipped) == {"z"} and "0.00 mm" in cal.skipped["z"]
-    # a head without a yaw angle keeps its rotation; a gain far from 1 is a broken model: left alone
-    other = fit_output_calibration(t_true / 2.0, yaw_quats(yaw_true), t_true, yaw_quats(yaw_true), "quat")
+    np.testing.assert_allclose(cal.t_gain, (1.1, 0.95, 1.05), atol=1e-9)
+    np.testing.assert_allclose(cal.t_offset_m, (0.0, 0.0, 0.002), atol=1e-9)  # x, y through P0
+    assert cal.yaw_gain == pytest.approx(1.05, abs=1e-9) and cal.skipped == {}
+    # a planar set's constant height is left alone, as is the rotation of a head without a yaw angle;
+    # a gain far from 1 is a broken model, not a biased one: left alone too
+    planar_true = t_true * np.array([1.0, 1.0, 0.0])
+    other = fit_output_calibration(
+        planar_true / 2.0, yaw_quats(yaw_true), planar_true, yaw_quats(yaw_true), "quat"
+    )
+    assert other.t_gain == (1.0, 1.0, 1.0) and other.t_offset_m == (0.0, 0.0, 0.0)
     assert (
-        other.t_gain == (1.0, 1.0, 1.0) and "outside" in other.skipped["x"] and "quat" in other.skipped["yaw"]
+        "outside" in other.skipped["x"] and "0.00 mm" in other.skipped["z"] and "quat" in other.skipped["yaw"]
     )
     few = fit_output_calibration(
         t_pred[:10], yaw_quats(yaw_true[:10]), t_true[:10], yaw_quats(yaw_true[:10]), "yaw"

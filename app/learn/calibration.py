@@ -1,5 +1,6 @@
-"""Output calibration: a per-axis gain and offset on the translation, a gain on the yaw, fitted on the
-validation split after training and applied where outputs are decoded (``preprocess.outputs_to_pose``).
+"""Output calibration: a gain per translation axis (and an offset on the height), a gain on the yaw,
+fitted on the validation split after training and applied where outputs are decoded
+(``preprocess.outputs_to_pose``).
 
 Why: a regressor trained to the MSE answers towards the middle of its training range when an image is
 ambiguous, and these networks do it systematically. On the held-out sets the true offset was 5-12 %
@@ -8,8 +9,10 @@ straight-line fit of truth on prediction over frames the network never trained o
 Measured on the shipped models' held-out sets (bench/RESULTS.md, "Output calibration"). The fit is
 refused per axis where it cannot be trusted: the labels barely vary (a planar set's height, the yaw of
 a family without rotation) or there are too few frames. A gain outside ``GAIN_RANGE`` means the model
-is broken, not biased, so it is refused too. Translation takes gain and offset, the yaw only a gain:
-zero yaw is P0's own, and the fitted offsets did not carry over to the held-out sets.
+is broken, not biased, so it is refused too. x, y and the yaw are fitted through zero: zero is P0,
+where the servo converges, and a fitted offset moved the grasp point (in closed loop the cube's final
+planar error went from 0.64 to 0.99 mm with offsets, 0.66 mm without). The height takes a gain and an
+offset: the cone data never comes near zero height (40-130 mm above P0).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ MIN_SAMPLES = 50
 MIN_T_STD_M = 0.001  # an axis whose labels spread less than this is left alone (a planar set's z)
 MIN_YAW_STD_RAD = math.radians(1.0)
 GAIN_RANGE = (0.8, 1.25)
+THROUGH_ZERO = ("x", "y")  # the servo converges where x, y (and yaw) read zero: P0 itself, kept fixed
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,10 @@ def fit_output_calibration(
         if np.std(true) < MIN_T_STD_M:
             skipped[axis] = f"labels spread {1e3 * np.std(true):.2f} mm (< {1e3 * MIN_T_STD_M:.0f} mm)"
             continue
-        gain, offset = np.polyfit(pred, true, 1)
+        if axis in THROUGH_ZERO:
+            gain, offset = float(pred @ true / max(float(pred @ pred), 1e-12)), 0.0
+        else:
+            gain, offset = np.polyfit(pred, true, 1)
         if not GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
             skipped[axis] = f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
             continue
