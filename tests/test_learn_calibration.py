@@ -99,7 +99,10 @@ def test_recalibrate_fits_what_training_fits_and_keeps_the_weights(trained_pair,
     shutil.copytree(raw, model)
     meta = json.loads((model / META_FILE).read_text())
     meta["evaluations"] = [{"note": "made before the calibration"}]
+    meta["normalisation"]["yaw_gain"] = 40.0  # a broken calibration: loading refuses it, calibrate mends it
     (model / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="not one a fit makes"):
+        load_model(model)
     code = main(["calibrate", "--model", str(model), "--json"])
     assert code == 0
     refit, trained = load_model(model), load_model(by_training)  # the sha256 of the weights still matches

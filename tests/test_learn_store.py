@@ -132,6 +132,19 @@ def test_tampered_weights_are_refused(model_dir):
         load_model(model_dir)
 
 
+@pytest.mark.parametrize(
+    ("key", "value"), [("t_gain", [1.0, 40.0, 1.0]), ("yaw_gain", float("nan")), ("t_offset_m", [0, 0, 2.0])]
+)
+def test_an_implausible_output_calibration_is_refused(model_dir, key, value):
+    meta = json.loads((model_dir / META_FILE).read_text())
+    meta["normalisation"][key] = value  # model.json edited by hand: not a calibration any fit makes
+    (model_dir / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(
+        ModelError, match=r"output calibration is not one a fit makes.*python -m app calibrate"
+    ):
+        load_model(model_dir)
+
+
 def test_input_size_mismatch_is_refused(model_dir):
     with pytest.raises(ModelError, match=r"takes 32x32 input, but 64x64 was asked for.*--input-size 64"):
         load_model(model_dir, input_size_px=64)

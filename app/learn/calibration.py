@@ -91,3 +91,17 @@ def fit_output_calibration(
                     f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
                 )
     return OutputCalibration(tuple(gains), tuple(offsets), yaw_gain, skipped)  # type: ignore[arg-type]
+
+
+MAX_OFFSET_M = 0.05
+
+
+def calibration_problem(norm: Normalisation) -> str | None:
+    """What is wrong with a stored calibration (a hand-edited or corrupted model.json), or None: a
+    fitted one never leaves these bounds, and one that did would throw the servo off its target."""
+    values = [*norm.t_gain, norm.yaw_gain]
+    if not all(math.isfinite(v) and GAIN_RANGE[0] <= v <= GAIN_RANGE[1] for v in values):
+        return f"gains t {list(norm.t_gain)}, yaw {norm.yaw_gain} outside {list(GAIN_RANGE)}"
+    if not all(math.isfinite(v) and abs(v) <= MAX_OFFSET_M for v in norm.t_offset_m):
+        return f"offsets {list(norm.t_offset_m)} m beyond +-{MAX_OFFSET_M} m"
+    return None

@@ -28,7 +28,7 @@ def recalibrate(model_dir: str | os.PathLike) -> dict[str, Any]:
     from app.dataset import load_for_training
 
     folder = Path(model_dir)
-    loaded = load_model(folder)
+    loaded = load_model(folder, check_calibration=False)  # a broken calibration is what this mends
     meta = loaded.metadata
     recorded = meta.get("datasets", {})
     paths, content_hash = recorded.get("paths") or [], recorded.get("content_hash")

@@ -26,6 +26,7 @@ from safetensors.torch import save as save_safetensors_bytes
 import app
 from app.dataset.format import write_file_atomic
 from app.errors import ModelError
+from app.learn.calibration import calibration_problem
 from app.learn.model import ArchSpec, PoseNet, build_model
 from app.learn.preprocess import Normalisation
 
@@ -182,9 +183,13 @@ def check_weights_file(path: Path) -> None:
 
 
 def load_model(
-    model_dir: str | os.PathLike, input_size_px: int | None = None, device: str = "cpu"
+    model_dir: str | os.PathLike,
+    input_size_px: int | None = None,
+    device: str = "cpu",
+    check_calibration: bool = True,
 ) -> LoadedModel:
-    """Load and verify a model folder; ``input_size_px`` is what the caller will feed (checked)."""
+    """Load and verify a model folder; ``input_size_px`` is what the caller will feed (checked).
+    ``check_calibration=False`` is for refitting the calibration only (app/learn/recalibrate.py)."""
     folder = Path(model_dir)
     meta = read_metadata(folder)
     weights = folder / meta.get("weights_file", WEIGHTS_FILE)
@@ -210,7 +215,14 @@ def load_model(
     except (SafetensorError, RuntimeError, ValueError) as exc:
         raise ModelError(f"{weights} does not fit architecture {spec.name}: {exc}; retrain") from exc
     net.to(device).eval()
-    return LoadedModel(net, spec, Normalisation.from_dict(meta["normalisation"]), meta, folder)
+    norm = Normalisation.from_dict(meta["normalisation"])
+    problem = calibration_problem(norm) if check_calibration else None
+    if problem:
+        raise ModelError(
+            f"{folder / META_FILE}: the output calibration is not one a fit makes ({problem}); refit it "
+            f"with `python -m app calibrate --model {folder}` or retrain the model"
+        )
+    return LoadedModel(net, spec, norm, meta, folder)
 
 
 class ModelStore:
