@@ -34,6 +34,9 @@ from app.hw.contracts import Arm, ArmState, Camera, Clock, Frame
 
 log = logging.getLogger(__name__)
 
+REST_SPEED_MPS = 0.005  # after a stop, the arm counts as at rest below this TCP speed
+REST_TIMEOUT_S = 0.5
+
 
 class ArmWithHistory:
     """The safety gate plus a ring of recent arm states: the TCP pose at any recent instant."""
@@ -229,9 +232,27 @@ class VisualServo:
             )
         return self.policy.converged(t, q, pose)
 
+    def _wait_until_at_rest(self) -> None:
+        """After a stop, let the arm come to rest before the stage reports: what follows (a release,
+        the next trial, the operator's next command) starts from a standing arm."""
+        clock, history = self.ctx.clock, self.ctx.history
+        deadline, speed = clock.now() + REST_TIMEOUT_S, float("inf")
+        try:
+            while clock.now() < deadline:
+                history.refresh()
+                speed = float(np.linalg.norm(history.safe_arm.cycle_state().tcp_speed_in_base[:3]))
+                if speed < REST_SPEED_MPS:
+                    return
+                clock.sleep(history.safe_arm.period_s)
+        except AppError as exc:  # the stop was sent; a state that cannot be read is reported upstream
+            log.warning("could not read the arm while it stopped: %s", exc)
+            return
+        log.warning("the arm still moves at %.3f m/s %.1f s after the stop", speed, REST_TIMEOUT_S)
+
     def _halt(self, immediate: bool) -> None:
         if immediate or not self.stream.active:
             self.ctx.history.stop_now()
+            self._wait_until_at_rest()
             return
         try:
             self.stream.stop()
