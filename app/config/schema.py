@@ -126,8 +126,9 @@ class TrainConfig:
     calibrate_outputs: bool = field(
         default=True,
         metadata={
-            "doc": "after training, fit a gain (and offset) per translation axis and on the yaw on the "
-            "validation split, applied on output (app/learn/calibration.py); false = the paper's raw outputs"
+            "doc": "after training, fit a gain per translation axis (with an offset on the height) and on "
+            "the yaw on the validation split, applied on output (app/learn/calibration.py); false = the "
+            "paper's raw outputs"
         },
     )
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
