@@ -51,6 +51,9 @@ def test_the_fit_recovers_a_known_shrinkage_and_leaves_flat_axes_alone():
     assert (
         "outside" in other.skipped["x"] and "0.00 mm" in other.skipped["z"] and "quat" in other.skipped["yaw"]
     )
+    shifted = t_pred + np.array([0.0, 0.0, 0.08])  # heights read 80 mm off: a broken model
+    far = fit_output_calibration(shifted, yaw_quats(yaw_true), t_true, yaw_quats(yaw_true), "yaw")
+    assert far.t_offset_m[2] == 0.0 and "beyond" in far.skipped["z"]  # the store would refuse it
     few = fit_output_calibration(
         t_pred[:10], yaw_quats(yaw_true[:10]), t_true[:10], yaw_quats(yaw_true[:10]), "yaw"
     )

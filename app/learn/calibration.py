@@ -31,6 +31,7 @@ MIN_SAMPLES = 50
 MIN_T_STD_M = 0.001  # an axis whose labels spread less than this is left alone (a planar set's z)
 MIN_YAW_STD_RAD = math.radians(1.0)
 GAIN_RANGE = (0.8, 1.25)
+MAX_OFFSET_M = 0.05  # a height offset beyond this means a broken model, as a gain outside the range
 THROUGH_ZERO = ("x", "y")  # the servo converges where x, y (and yaw) read zero: P0 itself, kept fixed
 
 
@@ -63,37 +64,42 @@ def fit_output_calibration(
         return OutputCalibration(skipped={axis: why for axis in ("x", "y", "z", "yaw")})
     gains, offsets, skipped = [1.0, 1.0, 1.0], [0.0, 0.0, 0.0], {}
     for k, axis in enumerate("xyz"):
-        pred, true = t_pred_m[:, k], t_true_m[:, k]
-        if np.std(true) < MIN_T_STD_M:
-            skipped[axis] = f"labels spread {1e3 * np.std(true):.2f} mm (< {1e3 * MIN_T_STD_M:.0f} mm)"
-            continue
-        if axis in THROUGH_ZERO:
-            gain, offset = float(pred @ true / max(float(pred @ pred), 1e-12)), 0.0
+        fit = _fit_axis(t_pred_m[:, k], t_true_m[:, k], axis in THROUGH_ZERO, MIN_T_STD_M, 1e3, "mm")
+        if isinstance(fit, str):
+            skipped[axis] = fit
         else:
-            gain, offset = np.polyfit(pred, true, 1)
-        if not GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
-            skipped[axis] = f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
-            continue
-        gains[k], offsets[k] = float(gain), float(offset)
+            gains[k], offsets[k] = fit
     yaw_gain = 1.0
     if representation != "yaw":
         skipped["yaw"] = f"the {representation} head (only the yaw head is calibrated)"
-    else:
-        pred, true = yaw_of_quats(q_pred), yaw_of_quats(q_true)
-        if np.std(true) < MIN_YAW_STD_RAD:
-            skipped["yaw"] = f"labels spread {math.degrees(np.std(true)):.2f} deg (< 1 deg)"
+    else:  # through zero: P0's yaw is 0
+        fit = _fit_axis(
+            yaw_of_quats(q_pred), yaw_of_quats(q_true), True, MIN_YAW_STD_RAD, math.degrees(1), "deg"
+        )
+        if isinstance(fit, str):
+            skipped["yaw"] = fit
         else:
-            gain = float(pred @ true / max(float(pred @ pred), 1e-12))  # through zero: P0's yaw is 0
-            if GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
-                yaw_gain = gain
-            else:
-                skipped["yaw"] = (
-                    f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
-                )
+            yaw_gain = fit[0]
     return OutputCalibration(tuple(gains), tuple(offsets), yaw_gain, skipped)  # type: ignore[arg-type]
 
 
-MAX_OFFSET_M = 0.05
+def _fit_axis(
+    pred: np.ndarray, true: np.ndarray, through_zero: bool, min_std: float, scale: float, unit: str
+) -> tuple[float, float] | str:
+    """(gain, offset) of truth on prediction for one axis, or why the axis is left alone; the bounds are
+    those the store checks on load (:func:`calibration_problem`)."""
+    spread = float(np.std(true))
+    if spread < min_std:
+        return f"labels spread {scale * spread:.2f} {unit} (< {scale * min_std:.0f} {unit})"
+    if through_zero:
+        gain, offset = float(pred @ true / max(float(pred @ pred), 1e-12)), 0.0
+    else:
+        gain, offset = (float(v) for v in np.polyfit(pred, true, 1))
+    if not GAIN_RANGE[0] <= gain <= GAIN_RANGE[1]:
+        return f"fitted gain {gain:.3f} outside {GAIN_RANGE}: the model, not its scale, is off"
+    if abs(offset) > MAX_OFFSET_M:
+        return f"fitted offset {offset:.4f} m beyond +-{MAX_OFFSET_M} m: the model, not its scale, is off"
+    return gain, offset
 
 
 def calibration_problem(norm: Normalisation) -> str | None:
