@@ -81,12 +81,11 @@ def _add_model_location(parser: argparse.ArgumentParser, out_flag: bool) -> None
     parser.add_argument("--models-root", default="models", help="model store root (default: models)")
 
 
-def _train_config(args: argparse.Namespace, family: str | None) -> Any:
+def _train_config(profile: Any, args: argparse.Namespace, family: str | None) -> Any:
     """The profile's [train] with its [family_train.<family>] keys, then the flags, on top."""
-    from app.config.loader import load_profile
     from app.config.schema import train_config_for
 
-    cfg = train_config_for(load_profile(args.profile), family)
+    cfg = train_config_for(profile, family)
     overrides = {
         field: getattr(args, flag) for flag, field in _OVERRIDES.items() if getattr(args, flag) is not None
     }
@@ -112,16 +111,20 @@ def _model_dir(args: argparse.Namespace, metas: list[dict[str, Any]]) -> tuple[P
 
 
 def _train(args: argparse.Namespace) -> int:
+    from app.config.loader import load_profile
     from app.dataset import load_for_training
     from app.learn.model import parse_arch
     from app.learn.train import train_model
+    from app.learn.trainstate import common_meta
 
-    cfg = _train_config(args, args.family)
+    profile = load_profile(args.profile)
+    cfg = _train_config(profile, args, args.family)
     # a typo fails now, not after loading the data
     parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     data = load_for_training(args.dataset)
     folder, names = _model_dir(args, data.metas)
-    cfg = _train_config(args, names.get("family") or _common_family(data.metas))
+    family = names.get("family") or common_meta(data.metas, "family")  # --out: from the datasets
+    cfg = _train_config(profile, args, family)
     parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
     result = train_model(data, cfg, folder, resume=args.resume, metadata=names)
     summary = {"ok": True, **result.summary()}
@@ -132,11 +135,6 @@ def _train(args: argparse.Namespace) -> int:
         + _metrics_text(m, "validation")
     )
     return emit(args, summary, human)
-
-
-def _common_family(metas: list[dict[str, Any]]) -> str | None:
-    found = {m.get("family") for m in metas}
-    return found.pop() if len(found) == 1 else None
 
 
 def _calibrate(args: argparse.Namespace) -> int:

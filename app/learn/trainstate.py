@@ -247,8 +247,8 @@ def _model_metadata(
     data, progress = run.data, run.progress
     times = [h["epoch_time_s"] for h in progress.history]
     return {
-        "object": extra.get("object", _common(data.metas, "object")),
-        "family": extra.get("family", _common(data.metas, "family")),
+        "object": extra.get("object", common_meta(data.metas, "object")),
+        "family": extra.get("family", common_meta(data.metas, "family")),
         "datasets": {
             "paths": list(data.source_dirs),
             "content_hash": data.content_hash,
@@ -274,6 +274,7 @@ def _model_metadata(
     }
 
 
-def _common(metas: list[dict[str, Any]], key: str) -> str | None:
+def common_meta(metas: list[dict[str, Any]], key: str) -> str | None:
+    """The value the datasets' metadata share for ``key`` (object, family), or None if they differ."""
     values = {m.get(key) for m in metas}
     return values.pop() if len(values) == 1 else None
