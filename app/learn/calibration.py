@@ -46,12 +46,12 @@ class OutputCalibration:
         return dataclasses.asdict(self)
 
 
-def uncalibrated(norm: Normalisation) -> Normalisation:
-    return dataclasses.replace(norm, t_gain=(1.0, 1.0, 1.0), t_offset_m=(0.0, 0.0, 0.0), yaw_gain=1.0)
-
-
 def calibrated(norm: Normalisation, cal: OutputCalibration) -> Normalisation:
     return dataclasses.replace(norm, t_gain=cal.t_gain, t_offset_m=cal.t_offset_m, yaw_gain=cal.yaw_gain)
+
+
+def uncalibrated(norm: Normalisation) -> Normalisation:
+    return calibrated(norm, OutputCalibration())  # the identity
 
 
 def fit_output_calibration(
