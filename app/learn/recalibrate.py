@@ -53,6 +53,7 @@ def recalibrate(model_dir: str | os.PathLike) -> dict[str, Any]:
     t_true, q_true = data.t_xyz_m[val_idx], data.q_wxyz[val_idx]
     cal = fit_output_calibration(t_raw, q_raw, t_true, q_true, loaded.spec.rotation)
     loaded.norm = calibrated(loaded.norm, cal)
+    # predicted again rather than rescaled here: the recorded figures go through the one decode
     t_cal, q_cal = predict_stored(loaded, data.images[val_idx])
     record = {
         "fit": cal.to_dict(),
