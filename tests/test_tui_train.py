@@ -43,7 +43,7 @@ async def _train(sim_profile, tmp_path):
         status = widget_text(app, "#train-status")
         last = job.history[-1]
         assert "epoch 2/2" in status
-        assert f"train loss {last.train_loss:.3e}" in status and f"val loss {last.val_loss:.3e}" in status
+        assert f"loss train {last.train_loss:.2e}" in status and f"val {last.val_loss:.2e}" in status
         table = app.query_one("#train-table", DataTable)
         assert table.row_count >= 3
         assert str(table.get_row_at(0)[0]).startswith("translation")

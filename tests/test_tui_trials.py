@@ -71,4 +71,4 @@ async def _one_trial(profile, tmp_path):
         rate = widget_text(app, "#trials-rate")
         wins = 1 if record["outcome"] == "success" else 0
         assert f"{wins}/1 succeeded" in rate and "95 % CI" in rate
-        assert "finished" in widget_text(app, "#trials-live")
+        assert " done; log " in widget_text(app, "#trials-live")

@@ -28,6 +28,40 @@ MAX_LAG_S = 0.02  # well under the motion watchdog (25 periods): a catch-up burs
 # While a real-time clock runs, a thread computing in Python hands the GIL over after at most this
 # long (CPython's default is 5 ms, more than two control periods).
 SWITCH_INTERVAL_S = 0.0002
+# A busy machine can make the stepper fall behind many times a second: the first fall is logged at
+# once, later ones are summed into one line at most this often, so real warnings are not buried.
+LAG_REPORT_EVERY_S = 10.0
+
+
+class LagReport:
+    """Rate-limited "fell behind" warnings: the first at once, then one summary per interval."""
+
+    def __init__(self, every_s: float = LAG_REPORT_EVERY_S, now: Callable[[], float] = time.monotonic):
+        self.every_s, self._now = every_s, now
+        self._logged_at: float | None = None
+        self._count, self._worst_s = 0, 0.0
+
+    def fell_behind(self, lag_s: float) -> None:
+        t = self._now()
+        if self._logged_at is None:
+            log.warning("twin physics fell %.0f ms behind the wall clock; resynchronising", lag_s * 1e3)
+            self._logged_at = t
+            return
+        self._count += 1
+        self._worst_s = max(self._worst_s, lag_s)
+        if t - self._logged_at >= self.every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Log the falls summed since the last line (called at the interval and when the clock stops)."""
+        if self._count:
+            log.warning(
+                "twin physics fell behind the wall clock %d more times in the last %.0f s (worst %.0f ms); "
+                "resynchronised each time (a busy machine: close other jobs for smoother motion)",
+                self._count, self._now() - (self._logged_at or self._now()), self._worst_s * 1e3,
+            )  # fmt: skip
+        self._logged_at = self._now() if self._logged_at is not None else None
+        self._count, self._worst_s = 0, 0.0
 
 
 class FastClock:
@@ -79,6 +113,7 @@ class RealtimeClock:
         self._last = (physics.time_s, time.perf_counter())  # (sim time, wall time) of the last tick
         self._stop = threading.Event()
         self.overruns = 0  # times the stepper fell more than MAX_LAG_S behind and resynchronised
+        self._lag_report = LagReport()
         self._saved_switch_interval: float | None = None
         self._thread = threading.Thread(target=self._run, name="twin-physics", daemon=True)
 
@@ -123,6 +158,7 @@ class RealtimeClock:
             self._thread.join(timeout=2.0)
         with self._tick_cond:
             self._tick_cond.notify_all()
+        self._lag_report.flush()
         if self._saved_switch_interval is not None:
             sys.setswitchinterval(self._saved_switch_interval)
             self._saved_switch_interval = None
@@ -150,5 +186,5 @@ class RealtimeClock:
             lag = time.perf_counter() - deadline
             if lag > MAX_LAG_S:
                 self.overruns += 1
-                log.warning("twin physics fell %.0f ms behind the wall clock; resynchronising", lag * 1e3)
+                self._lag_report.fell_behind(lag)
                 anchor = time.perf_counter() - k * self.period_s

@@ -1,9 +1,11 @@
 """The operator's terminal UI (Textual): a status header, one pane per workflow, a footer of keys.
 
-Keyboard first: 1-6 switch panes, each pane's keys show in the footer while it is shown, the command
-palette (ctrl+p) lists every action, and the space bar (a priority binding) stops all motion on every
-pane and in every dialog. Every long action runs as a Textual thread worker around a
-:class:`~app.ui.session.Session` method; a timer polls the session's latest values a few times a second.
+Keyboard first: F1-F6 switch panes from anywhere (1-6 too, while no text field has the cursor), each
+pane's keys show in the footer while they act, the command palette (ctrl+p) lists every action, and
+the stop keys (space, ctrl+c) stop all motion on every pane and in every dialog, whatever has focus:
+:meth:`OperatorApp.on_event` takes them before any widget sees the key. Every long action runs as a
+Textual thread worker around a :class:`~app.ui.session.Session` method; a timer polls the session's
+latest values a few times a second.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Callable, Iterable
 from functools import partial
 from typing import Any, ClassVar
 
+from textual import events
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
 from textual.css.query import NoMatches
@@ -23,6 +26,7 @@ from textual.worker import Worker, WorkerState
 
 from app.ui.commands import PANE_OF_ACTION, palette_entries
 from app.ui.header import StatusHeader
+from app.ui.keys import PANE_FUNCTION_KEYS, STOP_KEYS, is_stop_key
 from app.ui.messages import BufferLogHandler, JobEnded
 from app.ui.screens.base import Pane
 from app.ui.screens.cell import CellPane
@@ -59,11 +63,24 @@ class OperatorApp(App[int]):
     TabPane { padding: 0; }
     """
     BINDINGS: ClassVar[list[Binding]] = [
-        Binding("space", "stop", "STOP", priority=True, key_display="space"),
+        # on_event takes the stop keys first; the bindings put them in the footer and the key map
+        Binding(STOP_KEYS[0], "stop", "STOP", priority=True, key_display="space"),
+        Binding(STOP_KEYS[1], "stop", "STOP", priority=True, show=False),
         Binding("ctrl+q", "quit", "quit"),
         *(
             Binding(str(i + 1), f"show('{pid}')", title, show=False)
             for i, (pid, title, _) in enumerate(PANES)
+        ),
+        *(
+            # one footer entry stands for all six: "F1-F6 panes"
+            Binding(
+                key,
+                f"show('{pid}')",
+                "panes" if i == 0 else title,
+                show=i == 0,
+                key_display="F1-F6" if i == 0 else None,
+            )
+            for i, (key, (pid, title, _)) in enumerate(zip(PANE_FUNCTION_KEYS, PANES, strict=True))
         ),
         Binding("x", "jog('x', 1)", "±x", group=_JOG),
         Binding("X", "jog('x', -1)", "±x", group=_JOG),
@@ -123,6 +140,16 @@ class OperatorApp(App[int]):
         )
         self._poll()
 
+    async def on_event(self, event: events.Event) -> None:
+        """The stop keys act here, before any widget, dialog or binding can take them (a text field
+        would otherwise type the space); every other event goes on as Textual routes it."""
+        if isinstance(event, events.Key) and not event.is_forwarded and is_stop_key(event.key):
+            event.prevent_default()
+            event.stop()
+            self.action_stop()
+            return
+        await super().on_event(event)
+
     def on_unmount(self) -> None:
         logging.getLogger().removeHandler(self.log_handler)
         sys.setswitchinterval(self._switch_interval_s)
@@ -145,9 +172,7 @@ class OperatorApp(App[int]):
     def _refresh_from_session(self) -> None:
         s = self.session
         self.query_one("#status", StatusHeader).show(s.profile, s.links(), s.snapshot(), s.jobs.last())
-        lines = self.log_handler.drain()
-        if lines:
-            self.pane("logs").add_lines(lines)
+        self.pane("logs").add_lines(self.log_handler.drain())
         if s.connected:
             self.pane(self.active_pane_id).poll()
 
@@ -237,7 +262,15 @@ class OperatorApp(App[int]):
         self.notify("STOP: motion halted", severity="warning", timeout=3)
 
     def action_show(self, pane_id: str) -> None:
+        """Switch panes from any focus: the focus is let go first, or the tabs would follow it back to
+        the old pane (a focused widget pulls its pane to the front), and no field keeps the cursor."""
+        self.main_screen.set_focus(None)
         self.query_one("#tabs", TabbedContent).active = pane_id
+
+    @property
+    def main_screen(self) -> Screen:
+        """The screen of the panes (below any dialog or the palette)."""
+        return self.screen_stack[0]
 
     def action_jog(self, axis: str, direction: int) -> None:
         step_m, _ = self.session.jog_step

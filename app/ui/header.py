@@ -9,6 +9,7 @@ from rich.text import Text
 from textual.widgets import Static
 
 from app.ui.cellbuild import DEVICES
+from app.ui.keys import STOP_KEYS_TEXT
 
 LINK_STYLE = {"connected": "bold green", "connecting": "yellow", "offline": "bold red", "closed": "dim"}
 
@@ -26,6 +27,8 @@ def header_text(profile: Any, links: dict[str, Any], snapshot: Any, job: Any, fp
         text.append(f"  arm at {profile.arm.host}", style="bold red")
     text.append("   job ")
     text.append(*job_words(job))
+    text.append("   STOP: ", style="bold")
+    text.append(f" {STOP_KEYS_TEXT} ", style="bold white on red")
     text.append("\n")
     for name in DEVICES:
         link = links.get(name)

@@ -43,6 +43,39 @@ def trial_log_path(session: Any, object_name: str) -> Path:
     return session.trials_root / object_name / "trials.jsonl"
 
 
+def stage_families(controller_cfg: Any, rotation: bool) -> tuple[str, str]:
+    """(coarse, refine) model families of a batch: the -rot families when the object turns."""
+    if rotation:
+        return "cone-rot", "planar-rot"
+    return str(controller_cfg.coarse_family), str(controller_cfg.refine_family)
+
+
+def planned_models(session: Any, object_name: str, rotation: bool) -> list[str]:
+    """One line per stage model a batch would load: family, folder, when trained, validation error."""
+    from app.errors import AppError
+    from app.learn.store import ModelStore, read_metadata
+
+    store = ModelStore(session.models_root)
+    lines = []
+    for stage, family in zip(("coarse", "refine"), stage_families(session.profile.controller, rotation),
+                             strict=True):  # fmt: skip
+        folder = store.path(object_name, family)
+        try:
+            meta = read_metadata(folder)
+        except AppError:
+            lines.append(f"{stage} {family}: NO MODEL in {folder}: train one on the Train pane first")
+            continue
+        trained = str(meta.get("created_utc", "?"))[:16].replace("T", " ")
+        val = (meta.get("eval") or {}).get("validation") or {}
+        t_mm = (val.get("translation_error_m") or {}).get("median")
+        r_rad = (val.get("rotation_error_rad") or {}).get("median")
+        error = "no validation figures" if t_mm is None else f"val median {t_mm * 1e3:.2f} mm"
+        if t_mm is not None and r_rad is not None:
+            error += f" / {r_rad:.4f} rad"
+        lines.append(f"{stage} {family}: {folder}  trained {trained} UTC  {error}")
+    return lines
+
+
 def run_trials(
     session: Any, object_name: str, n: int, yaw_range_deg: float, seed: int, rotation: bool = False,
     refine: bool = True, fusion: bool | None = None, confirm: Any = None,
@@ -62,10 +95,9 @@ def run_trials(
     session.require_motion("trials")
     require_twin_object(session, object_name)
     p0 = load_p0(session.data_root, object_name, profile_arg=profile.name)
-    cfg = profile.controller
-    if rotation:
-        cfg = dataclasses.replace(cfg, coarse_family="cone-rot", refine_family="planar-rot")
-    else:
+    coarse_family, refine_family = stage_families(profile.controller, rotation)
+    cfg = dataclasses.replace(profile.controller, coarse_family=coarse_family, refine_family=refine_family)
+    if not rotation:
         yaw_range_deg = 0.0
     store = ModelStore(session.models_root)
     coarse = load_stage_model(store, object_name, cfg.coarse_family, cfg)

@@ -5,8 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from rich.text import Text
 from textual.containers import Vertical
-from textual.widgets import Static
+from textual.widgets import Input, Static
 
 from app.ui.messages import JobEnded
 
@@ -21,6 +22,7 @@ class Pane(Vertical):
     Pane .info { height: auto; }
     Pane Input { width: 16; }
     Pane Select { width: 24; }
+    Pane .form-msg { height: auto; color: $warning; }
     """
 
     @property
@@ -28,11 +30,24 @@ class Pane(Vertical):
         return self.app.session
 
     def show_text(self, selector: str, content: Any) -> None:
-        """Update a Static/Label only when its content changed (an update re-lays out the screen)."""
+        """Update a Static/Label only when its content changed (an update re-lays out the screen).
+
+        Plain strings are shown as they are, never parsed as markup: a ``[stopped]`` or a path with
+        brackets must reach the operator intact."""
+        if isinstance(content, str):
+            content = Text(content)
         shown = self.__dict__.setdefault("_shown_text", {})
         if shown.get(selector) != content:
             shown[selector] = content
             self.query_one(selector, Static).update(content)
+
+    def field_value(self, selector: str) -> str:
+        return self.query_one(selector, Input).value
+
+    def refuse(self, selector: str, error: Exception) -> None:
+        """A form the pane will not run: the reason stays beside the form and is announced once."""
+        self.show_text(selector, Text(str(error)))
+        self.app.notify(str(error), title="not started", severity="warning", timeout=6)
 
     def poll(self) -> None:
         """Refresh from the session's latest values (called a few times a second)."""
@@ -54,18 +69,3 @@ def pose_lines(pose: np.ndarray) -> str:
         f"x {p[0] * 1e3:+9.2f} mm   y {p[1] * 1e3:+9.2f} mm   z {p[2] * 1e3:+9.2f} mm\n"
         f"rx {p[3]:+7.4f}  ry {p[4]:+7.4f}  rz {p[5]:+7.4f} rad   yaw {yaw:+7.2f}°"
     )
-
-
-def int_or(text: str, default: int) -> int:
-    """An integer field's value, or ``default`` while the field is empty or half typed ("-")."""
-    try:
-        return int(text)
-    except (TypeError, ValueError):
-        return default
-
-
-def float_or(text: str, default: float) -> float:
-    try:
-        return float(text)
-    except (TypeError, ValueError):
-        return default

@@ -8,20 +8,26 @@ from textual.containers import Horizontal, Vertical
 from textual.widgets import Static
 
 from app.ui import workflows
+from app.ui.keys import STOP_KEYS_TEXT
 from app.ui.messages import JobEnded
 from app.ui.screens.base import Pane, pose_lines
 from app.ui.widgets.camera_view import CameraView
 
-JOG_HELP = (
-    "jog: x/X ±x  y/Y ±y  z/Z ±z  t/T ±yaw   [ ] step size\n"
-    "gripper: o open  c close    f free drive (real arm)    d doctor  D doctor + test move    space STOP"
+JOG_HELP = "\n".join(  # short lines: the side column is 60 wide at 120 columns and must not wrap
+    (
+        "jog   x/X ±x   y/Y ±y   z/Z ±z   t/T ±yaw",
+        "step  [ smaller   ] larger",
+        "grip  o open   c close      f free drive (real arm)",
+        "      d doctor   D doctor + test move",
+        f"STOP  {STOP_KEYS_TEXT}, on any pane, whatever has focus",
+    )
 )
 
 
 class CellPane(Pane):
     DEFAULT_CSS = """
     CellPane #cell-camera { width: 2fr; border: round $primary; }
-    CellPane #cell-side { width: 1fr; min-width: 50; }
+    CellPane #cell-side { width: 1fr; min-width: 60; }
     CellPane #cell-side Static { margin-bottom: 1; }
     """
 

@@ -5,16 +5,18 @@ from __future__ import annotations
 
 from typing import Any
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Label, ProgressBar, Select, Static
 
 from app.control.collect_run import read_run_meta
 from app.control.trajectories import FAMILIES, family_config
-from app.ui import workflows
+from app.ui import forms, workflows
 from app.ui.messages import JobEnded
-from app.ui.screens.base import Pane, int_or
+from app.ui.screens.base import Pane
 from app.ui.widgets.camera_view import CameraView
+from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import PathPlot
 
 DATASET_LIST_EVERY_S = 2.0
@@ -27,6 +29,7 @@ class CollectPane(Pane):
     CollectPane #collect-path { width: 1fr; }
     CollectPane #collect-bar { width: 60; height: 2; padding: 1 1 0 0; }
     CollectPane #collect-runs { width: 70; }
+    CollectPane #collect-report { height: auto; max-height: 6; overflow-y: auto; }
     """
 
     def compose(self) -> ComposeResult:
@@ -39,10 +42,11 @@ class CollectPane(Pane):
             )
             yield Label("samples", classes="label")
             samples = family_config(s.profile.collect, FAMILIES[0]).samples
-            yield Input(str(samples), id="collect-samples", type="integer")
+            yield Field(str(samples), label="samples", kind="int", id="collect-samples")
             yield Label("seed", classes="label")
-            yield Input("0", id="collect-seed", type="integer")
+            yield Field("0", label="seed", kind="int", id="collect-seed")
             yield Button("Start (n)", id="collect-start", variant="primary")
+        yield Static("", id="collect-form", classes="form-msg")
         with Horizontal(classes="row"):
             yield ProgressBar(total=100, show_eta=False, id="collect-bar")
             yield Static("idle", id="collect-rate", classes="label")
@@ -60,6 +64,7 @@ class CollectPane(Pane):
         self._listed_at = -1e9
         self._p0_of: Any = None
         self._p0_pose_in_base: Any = None
+        self._samples_default = self.query_one("#collect-samples", Input).value  # the family's, not typed
         self.refresh_runs()
 
     def on_shown(self) -> None:
@@ -67,8 +72,11 @@ class CollectPane(Pane):
 
     def on_select_changed(self, event: Select.Changed) -> None:
         if event.select.id == "collect-family" and event.value is not Select.NULL:
+            field = self.query_one("#collect-samples", Input)
+            if field.value.strip() not in ("", self._samples_default):
+                return  # the operator typed this count: a change of family keeps it
             samples = family_config(self.session.profile.collect, str(event.value)).samples
-            self.query_one("#collect-samples", Input).value = str(samples)
+            self._samples_default = field.value = str(samples)
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         actions = {"collect-start": self.start, "collect-resume": self.resume, "collect-check": self.check}
@@ -79,8 +87,18 @@ class CollectPane(Pane):
 
     def start(self) -> None:
         family = str(self.query_one("#collect-family", Select).value)
-        samples = int_or(self.query_one("#collect-samples", Input).value, 0) or None
-        seed = int_or(self.query_one("#collect-seed", Input).value, 0)
+        default = family_config(self.session.profile.collect, family).samples
+        try:
+            samples = forms.count(
+                self.field_value("#collect-samples"), "samples",
+                blank_means=f"the {family} default ({default})",
+            )  # fmt: skip
+            seed = forms.whole_number(self.field_value("#collect-seed"), "seed", minimum=0, blank=0,
+                                      blank_means="seed 0")  # fmt: skip
+        except forms.FieldError as exc:
+            self.refuse("#collect-form", exc)
+            return
+        self.show_text("#collect-form", "")
         name = self.app.selected_object
         self.app.start_job(
             self, "collect", workflows.run_collection, self.session, name, family, samples, seed, None,
@@ -142,32 +160,39 @@ class CollectPane(Pane):
     def _show_progress(self, job: Any) -> None:
         p = job.progress
         bar = self.query_one("#collect-bar", ProgressBar)
-        rate = self.query_one("#collect-rate", Static)
         if p is None:
-            rate.update(f"collect: {job.status}" + (f" ({job.error})" if job.error else ""))
+            self.show_text(
+                "#collect-rate", f"collect: {job.status}" + (f" ({job.error})" if job.error else "")
+            )
             return
         bar.update(total=p.target, progress=p.samples)
-        eta = "--" if p.eta_s is None else f"{p.eta_s:.0f} s"
-        state = "" if job.running else f"  [{job.status}]"
-        rate.update(
-            f"{p.samples}/{p.target} samples  {p.rate_sps:.1f}/s  ETA {eta}  segment {p.segment_id}{state}"
-        )
+        self.show_text("#collect-rate", progress_text(p, job))
 
     def on_job_ended(self, message: JobEnded) -> None:
-        report = self.query_one("#collect-report", Static)
         if message.error is not None:
-            report.update(f"{message.name} failed: {message.error}")
+            self.show_text("#collect-report", f"{message.name} failed: {message.error}")
         elif message.name == "check":
             r = message.result
             lines = [f"{r.dir}: {'OK' if r.ok else 'PROBLEMS'}, {r.samples} samples"]
             lines += [f"problem: {p}" for p in r.problems[:8]] + [f"note: {n}" for n in r.notes[:4]]
             lines += [f"  {k:10s} {lo:+.4f} .. {hi:+.4f}" for k, (lo, hi) in r.label_ranges.items()]
-            report.update("\n".join(lines))
+            self.show_text("#collect-report", "\n".join(lines))
         else:
             out = message.result
             r = out.result
             state = "complete" if r.complete else "stopped: resumable (choose it below and press r)"
-            report.update(
-                f"{r.samples}/{r.target} samples in {out.dir} ({r.added} new, {r.rate_sps:.1f}/s); {state}"
+            self.show_text(
+                "#collect-report",
+                f"{r.samples}/{r.target} samples in {out.dir} ({r.added} new, {r.rate_sps:.1f}/s); {state}",
             )
         self.refresh_runs()
+
+
+def progress_text(p: Any, job: Any) -> Text:
+    """The progress line: rate and ETA while running; how it ended once it has (no stale ETA)."""
+    head = f"{p.samples}/{p.target} samples  "
+    if job.running:
+        eta = "--" if p.eta_s is None else f"{p.eta_s:.0f} s"
+        return Text(f"{head}{p.rate_sps:.1f}/s  ETA {eta}  segment {p.segment_id}")
+    style = {"done": "green", "stopped": "bold yellow", "failed": "bold red"}.get(job.status, "")
+    return Text.assemble(head, (job.status.upper(), style), f"  ({p.rate_sps:.1f}/s)")

@@ -1,24 +1,50 @@
-"""A read-only view of a log file (the trial log), newest lines last; escape or q closes it."""
+"""The trial log as a table an operator reads (newest last); escape or q closes it.
+
+One row per record of ``trials.jsonl``: batch, trial, outcome, failure and its reason, the planar
+error after each stage and the duration. The Trials pane's table uses the same columns and rows.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Vertical
 from textual.screen import ModalScreen
-from textual.widgets import Label, Log
+from textual.widgets import DataTable, Label
 
-MAX_LINES = 500
+from app.errors import AppError
+
+MAX_ROWS = 500
+COLUMNS = ("#", "outcome", "failure", "reason", "coarse mm", "refine mm", "time s")
+REASON_CHARS = 60
+
+
+def _stage_mm(record: dict[str, Any], name: str) -> str:
+    for stage in record.get("stages", []):
+        if stage.get("name") == name and stage.get("planar_error_m") is not None:
+            return f"{stage['planar_error_m'] * 1e3:.1f}"
+    return "-"
+
+
+def trial_row(record: dict[str, Any]) -> tuple[str, ...]:
+    """A trial log record as the cells of ``COLUMNS``."""
+    duration = record.get("duration_s")
+    number = str(record.get("index", 0) + 1)
+    outcome = str(record.get("outcome", "?"))
+    failure = str(record.get("failure_kind") or "")
+    reason = (record.get("failure_reason") or "")[:REASON_CHARS]
+    seconds = "-" if duration is None else f"{duration:.1f}"
+    return number, outcome, failure, reason, _stage_mm(record, "coarse"), _stage_mm(record, "refine"), seconds
 
 
 class LogViewer(ModalScreen[None]):
     DEFAULT_CSS = """
     LogViewer { align: center middle; }
-    LogViewer > Vertical { width: 90%; height: 80%; border: thick $primary; background: $surface; }
-    LogViewer Log { height: 1fr; }
+    LogViewer > Vertical { width: 95%; height: 85%; border: thick $primary; background: $surface; }
+    LogViewer DataTable { height: 1fr; }
     """
     BINDINGS: ClassVar[list[Binding]] = [
         Binding("escape", "dismiss", "close"),
@@ -32,17 +58,27 @@ class LogViewer(ModalScreen[None]):
     def compose(self) -> ComposeResult:
         with Vertical():
             yield Label(f"{self.path} (escape closes)", id="log-title")
-            yield Log(id="log-lines", highlight=False)
+            yield DataTable(id="log-table", cursor_type="row", zebra_stripes=True)
 
     def on_mount(self) -> None:
-        log_widget = self.query_one("#log-lines", Log)
-        if not self.path.is_file():
-            log_widget.write_line(f"{self.path} does not exist yet: run a trial first")
+        from app.control.trial_log import read_trial_log
+
+        title = self.query_one("#log-title", Label)
+        table = self.query_one("#log-table", DataTable)
+        table.add_columns("batch", *COLUMNS)
+        try:
+            records = read_trial_log(self.path)
+        except AppError as exc:
+            title.update(f"{exc} (escape closes)")
             return
-        lines = self.path.read_text(errors="replace").splitlines()
-        if len(lines) > MAX_LINES:
-            log_widget.write_line(f"... {len(lines) - MAX_LINES} earlier lines not shown")
-        log_widget.write_lines(lines[-MAX_LINES:])
+        if len(records) > MAX_ROWS:
+            title.update(f"{self.path}: the last {MAX_ROWS} of {len(records)} trials (escape closes)")
+        else:
+            title.update(f"{self.path}: {len(records)} trials (escape closes)")
+        for record in records[-MAX_ROWS:]:
+            table.add_row(str(record.get("batch_id", "")), *trial_row(record))
+        table.move_cursor(row=table.row_count - 1)
+        table.focus()
 
     async def action_dismiss(self, result: None = None) -> None:
         self.dismiss(None)

@@ -6,13 +6,15 @@ from __future__ import annotations
 import datetime as dt
 import time
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Label, Select, Static
 
-from app.ui import workflows
+from app.ui import forms, workflows
 from app.ui.messages import JobEnded
-from app.ui.screens.base import Pane, float_or, pose_lines
+from app.ui.screens.base import Pane, pose_lines
+from app.ui.widgets.fields import Field
 
 P0_REFRESH_S = 1.0
 
@@ -42,16 +44,21 @@ class TeachPane(Pane):
         default_object = self.app.selected_object
         with Horizontal(classes="row"):
             yield Label("object", classes="label")
-            yield Input(default_object, id="teach-object", placeholder="new object name")
+            yield Field(default_object, label="object", id="teach-object", placeholder="new object name")
             yield Select([], prompt="known objects", id="teach-pick")
             yield Label("grasp depth m", classes="label")
-            yield Input(f"{s.profile.teach.grasp_depth_m:g}", id="teach-depth", type="number")
+            yield Field(f"{s.profile.teach.grasp_depth_m:g}", label="grasp depth", kind="float",
+                        id="teach-depth")  # fmt: skip
             yield Label("opening mm", classes="label")
-            yield Input(f"{s.profile.gripper.open_width_mm:g}", id="teach-open", type="number")
+            yield Field(f"{s.profile.gripper.open_width_mm:g}", label="opening", kind="float",
+                        id="teach-open")  # fmt: skip
         with Horizontal(classes="row"):
             yield Button("Save P0 from the current pose (p)", id="teach-save", variant="primary")
-            if s.twin is not None:
-                yield Button("P0 above the object (b, twin)", id="teach-from-object")
+            # twin only: shown once the connected cell turns out to be a twin (see poll)
+            button = Button("P0 above the object (b, twin)", id="teach-from-object")
+            button.display = False
+            yield button
+        yield Static("", id="teach-msg", classes="form-msg")
         yield Static("", id="teach-objects", classes="info")
         yield Static("", id="teach-tcp", classes="info")
         yield Static("no P0 saved for this object yet", id="teach-p0", classes="info")
@@ -96,14 +103,26 @@ class TeachPane(Pane):
 
     def save(self, from_object: bool) -> None:
         s = self.session
-        depth = float_or(self.query_one("#teach-depth", Input).value, s.profile.teach.grasp_depth_m)
-        opening = float_or(self.query_one("#teach-open", Input).value, s.profile.gripper.open_width_mm)
+        g = s.profile.gripper
+        try:
+            if not self.object_name:
+                raise forms.FieldError("object is empty: type the object's name (letters, digits, - or _)")
+            depth = forms.number(self.field_value("#teach-depth"), "grasp depth", low=0.0, high=0.5, unit="m")
+            opening = forms.number(self.field_value("#teach-open"), "opening", low=0.0,
+                                   high=g.max_width_mm, unit="mm")  # fmt: skip
+        except forms.FieldError as exc:
+            self.refuse("#teach-msg", exc)
+            return
+        self.show_text("#teach-msg", "")
         self.app.start_job(
             self, "teach", workflows.save_p0_here, s, self.object_name, depth, opening, from_object,
             motion=False,
         )  # fmt: skip
 
     def poll(self) -> None:
+        button = self.query_one("#teach-from-object", Button)
+        if button.display != (self.session.twin is not None):
+            button.display = self.session.twin is not None
         snap = self.session.snapshot()
         if snap is not None and snap.arm is not None:
             self.show_text("#teach-tcp", f"current TCP pose (base)\n{pose_lines(snap.arm.tcp_pose_in_base)}")
@@ -134,8 +153,12 @@ class TeachPane(Pane):
         )
 
     def on_job_ended(self, message: JobEnded) -> None:
+        """The outcome stays in the pane (a toast alone is gone in seconds)."""
         if message.error is None:
             p0, path = message.result
+            self.show_text("#teach-msg", Text(f"saved: P0 of {p0.object_name} in {path}", style="green"))
             self.app.notify(f"P0 of {p0.object_name} saved to {path}")
             self.app.selected_object = p0.object_name
+        else:
+            self.show_text("#teach-msg", Text(f"teach failed: {message.error}", style="bold red"))
         self.show_p0()

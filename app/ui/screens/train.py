@@ -7,12 +7,15 @@ import os
 
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
-from textual.widgets import Button, DataTable, Input, Label, SelectionList, Static
+from textual.widgets import Button, DataTable, Label, SelectionList, Static
 
-from app.ui import workflows
+from app.ui import forms, workflows
 from app.ui.messages import JobEnded
-from app.ui.screens.base import Pane, int_or
+from app.ui.screens.base import Pane
+from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import LossPlot
+
+TICKED, UNTICKED = "[x] ", "[ ] "  # ticked and unticked differ in their text, not only in colour
 
 
 def default_threads() -> int:
@@ -46,8 +49,9 @@ class TrainPane(Pane):
                 ):
                     with Horizontal(classes="row"):
                         yield Label(label, classes="label")
-                        yield Input(value, id=wid, type="integer", placeholder="profile")
+                        yield Field(value, label=label, kind="int", id=wid, placeholder="profile")
                 yield Button("Train (n)", id="train-start", variant="primary")
+        yield Static("", id="train-msg", classes="form-msg")
         with Horizontal(id="train-bottom"):
             yield LossPlot(id="train-plot")
             with Vertical(id="train-side"):
@@ -70,15 +74,27 @@ class TrainPane(Pane):
         listing = self.query_one("#train-datasets", SelectionList)
         chosen = set(listing.selected)
         listing.clear_options()
+        self._labels = {}
         for entry in workflows.list_datasets(self.session):
-            listing.add_option(
-                (f"{entry.object}/{entry.family}/{entry.run_id} ({entry.samples})", str(entry.dir))
-            )
+            self._labels[str(entry.dir)] = f"{entry.object}/{entry.family}/{entry.run_id} ({entry.samples})"
+            listing.add_option((UNTICKED + self._labels[str(entry.dir)], str(entry.dir)))
         for value in chosen:
             try:
                 listing.select(value)
             except Exception:  # the run disappeared from disk since the last listing
                 continue
+        self.mark_ticked()
+
+    def on_selection_list_selected_changed(self, event: SelectionList.SelectedChanged) -> None:
+        self.mark_ticked()
+
+    def mark_ticked(self) -> None:
+        listing = self.query_one("#train-datasets", SelectionList)
+        chosen = set(listing.selected)
+        for index in range(listing.option_count):
+            value = listing.get_option_at_index(index).value
+            mark = TICKED if value in chosen else UNTICKED
+            listing.replace_option_prompt_at_index(index, mark + self._labels.get(value, str(value)))
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "train-start":
@@ -87,14 +103,22 @@ class TrainPane(Pane):
     def start(self) -> None:
         dirs = list(self.query_one("#train-datasets", SelectionList).selected)
         overrides = {}
-        for wid, field in (
-            ("train-epochs", "epochs"),
-            ("train-size", "input_size_px"),
-            ("train-threads", "cpu_threads"),
-        ):
-            value = int_or(self.query_one(f"#{wid}", Input).value, -1)
-            if value >= 0:
-                overrides[field] = value
+        try:
+            for wid, field, what, minimum in (
+                ("train-epochs", "epochs", "epochs", 1),
+                ("train-size", "input_size_px", "input px", 16),
+                ("train-threads", "cpu_threads", "threads", 1),
+            ):
+                value = forms.whole_number(self.field_value(f"#{wid}"), what, minimum=minimum,
+                                           blank_means="the profile's value")  # fmt: skip
+                if value is not None:
+                    overrides[field] = value
+            if not dirs:
+                raise forms.FieldError("no dataset is ticked: tick one or more (enter on a run) first")
+        except forms.FieldError as exc:
+            self.refuse("#train-msg", exc)
+            return
+        self.show_text("#train-msg", "")
         self._shown_epochs = -1
         self.app.start_job(self, "train", workflows.train_job, self.session, dirs, motion=False, **overrides)
 
@@ -109,9 +133,10 @@ class TrainPane(Pane):
             h = history[-1]
             self.show_text(
                 "#train-status",
-                f"epoch {h.epoch}/{h.epochs}  train loss {h.train_loss:.3e}  val loss {h.val_loss:.3e}\n"
-                f"val: t {h.val_translation_error_m * 1e3:.2f} mm  r {h.val_rotation_error_rad:.4f} rad  "
-                f"accuracy {h.val_accuracy:.2f}  lr {h.lr:.1e}  best val {h.best_val_loss:.3e}",
+                # lines of at most 62 characters: the side column is 64 wide and must not wrap
+                f"epoch {h.epoch}/{h.epochs}  loss train {h.train_loss:.2e}  val {h.val_loss:.2e}\n"
+                f"best val {h.best_val_loss:.2e}  lr {h.lr:.1e}  accuracy {h.val_accuracy:.2f}\n"
+                f"val error {h.val_translation_error_m * 1e3:.2f} mm  {h.val_rotation_error_rad:.4f} rad",
             )
 
     def on_job_ended(self, message: JobEnded) -> None:

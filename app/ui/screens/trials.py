@@ -4,37 +4,36 @@ and path; a table of trials with outcome and failure reason; the success rate an
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
 from textual.widgets import Button, DataTable, Input, Label, Static, Switch
 
-from app.ui import workflows
+from app.ui import forms, workflows
 from app.ui.messages import JobEnded
-from app.ui.screens.base import Pane, float_or, int_or
+from app.ui.screens.base import Pane
 from app.ui.screens.confirm import YesNoDialog
-from app.ui.screens.log_view import LogViewer
-from app.ui.trials_flow import run_trials, trial_log_path
+from app.ui.screens.log_view import COLUMNS, LogViewer, trial_row
+from app.ui.trials_flow import planned_models, run_trials, trial_log_path
+from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import PathPlot
 
-COLUMNS = ("#", "outcome", "failure", "reason", "coarse mm", "refine mm", "time s")
-
-
-def _stage_mm(record: dict[str, Any], name: str) -> str:
-    for stage in record.get("stages", []):
-        if stage.get("name") == name and stage.get("planar_error_m") is not None:
-            return f"{stage['planar_error_m'] * 1e3:.1f}"
-    return "-"
+MODELS_REFRESH_S = 2.0
 
 
 def rate_text(summary: dict[str, Any]) -> str:
+    """The batch's success rate; a trial the operator stopped is counted apart (it was no attempt)."""
+    cancelled = summary.get("cancelled", 0)
+    stopped = f"; {cancelled} stopped by the operator (not counted)" if cancelled else ""
     if not summary.get("trials"):
-        return "no trials in this batch yet"
+        return f"no finished trials in this batch{stopped}" if cancelled else "no trials in this batch yet"
     lo, hi = summary["ci95"]
     return (
         f"{summary['successes']}/{summary['trials']} succeeded: success rate {summary['success_rate']:.2f} "
-        f"(95 % CI {lo:.2f} - {hi:.2f}, Wilson)"
+        f"(95 % CI {lo:.2f} - {hi:.2f}, Wilson){stopped}"
     )
 
 
@@ -44,6 +43,8 @@ class TrialsPane(Pane):
     TrialsPane #trials-table { width: 2fr; }
     TrialsPane #trials-path { width: 1fr; }
     TrialsPane Switch { width: auto; }
+    TrialsPane #trials-models { height: 2; text-wrap: nowrap; text-overflow: ellipsis; }
+    TrialsPane #trials-live, TrialsPane #trials-rate { text-wrap: nowrap; text-overflow: ellipsis; }
     """
 
     def compose(self) -> ComposeResult:
@@ -51,16 +52,20 @@ class TrialsPane(Pane):
         with Horizontal(classes="row"):
             yield Label("", id="trials-object", classes="label")
             yield Label("batch size", classes="label")
-            yield Input("10", id="trials-n", type="integer")
+            yield Field("10", label="batch size", kind="int", id="trials-n")
             yield Label("rotation", classes="label")
             yield Switch(value=False, id="trials-rotation")
             yield Label("yaw ± deg", classes="label")
-            yield Input(f"{t.yaw_range_deg or 30.0:g}", id="trials-yaw", type="number")
+            # the yaw range only acts with rotation: disabled while it is off
+            yield Field(f"{t.yaw_range_deg or 30.0:g}", label="yaw range", kind="float", id="trials-yaw",
+                        disabled=True)  # fmt: skip
             yield Label("seed", classes="label")
-            yield Input(str(t.seed), id="trials-seed", type="integer")
+            yield Field(str(t.seed), label="seed", kind="int", id="trials-seed")
             yield Button("One trial (n)", id="trials-one", variant="primary")
             yield Button("Batch (m)", id="trials-batch")
             yield Button("Open log (l)", id="trials-log")
+        yield Static("", id="trials-form", classes="form-msg")
+        yield Static("", id="trials-models", classes="info")
         yield Static("idle", id="trials-live", classes="info")
         yield Static(rate_text({}), id="trials-rate", classes="info")
         with Horizontal(id="trials-main"):
@@ -73,6 +78,24 @@ class TrialsPane(Pane):
         self._rows_shown = -1
         self._p0_of: Any = None
         self._p0_pose: Any = None
+        self._models_at = -1e9
+        self.show_models()
+
+    def on_shown(self) -> None:
+        self.show_models()
+
+    def on_switch_changed(self, event: Switch.Changed) -> None:
+        if event.switch.id == "trials-rotation":
+            self.query_one("#trials-yaw", Input).disabled = not event.value
+            self.show_models()
+
+    def show_models(self) -> None:
+        """Which models a trial would use (path, family, when trained, validation error), before it
+        starts: a missing or stale model shows here, not as the trial's failure."""
+        self._models_at = time.monotonic()
+        rotation = self.query_one("#trials-rotation", Switch).value
+        lines = planned_models(self.session, self.app.selected_object, rotation)
+        self.show_text("#trials-models", "\n".join(lines))
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         if event.button.id == "trials-one":
@@ -84,10 +107,18 @@ class TrialsPane(Pane):
 
     def start(self, batch: bool) -> None:
         s = self.session
-        n = max(1, int_or(self.query_one("#trials-n", Input).value, 1)) if batch else 1
         rotation = self.query_one("#trials-rotation", Switch).value
-        yaw = float_or(self.query_one("#trials-yaw", Input).value, 30.0)
-        seed = int_or(self.query_one("#trials-seed", Input).value, 0)
+        try:
+            n = forms.count(self.field_value("#trials-n"), "batch size") if batch else 1
+            yaw = (forms.number(self.field_value("#trials-yaw"), "yaw range", low=0.0, high=180.0, unit="°")
+                   if rotation else 0.0)  # fmt: skip
+            seed = forms.whole_number(self.field_value("#trials-seed"), "seed", minimum=0, blank=0,
+                                      blank_means="seed 0")  # fmt: skip
+        except forms.FieldError as exc:
+            self.refuse("#trials-form", exc)
+            return
+        self.show_text("#trials-form", "")
+        assert n is not None
         confirm = self.ask_operator if s.is_real else None
         self._rows_shown = -1
         what = f"{n} grasp trial{'s' if n > 1 else ''} on {self.app.selected_object}"
@@ -122,6 +153,8 @@ class TrialsPane(Pane):
     def poll(self) -> None:
         s = self.session
         self.show_text("#trials-object", f"object {self.app.selected_object}")
+        if time.monotonic() - self._models_at > MODELS_REFRESH_S:  # a training may have replaced one
+            self.show_models()
         job = s.jobs.last_of("trials")
         if job is None:
             return
@@ -149,22 +182,16 @@ class TrialsPane(Pane):
         table = self.query_one("#trials-table", DataTable)
         table.clear()
         for r in records:
-            reason = (r.get("failure_reason") or "")[:60]
-            duration = r.get("duration_s")
-            seconds = "-" if duration is None else f"{duration:.1f}"
-            table.add_row(
-                str(r.get("index", 0) + 1), r.get("outcome", "?"), r.get("failure_kind") or "", reason,
-                _stage_mm(r, "coarse"), _stage_mm(r, "refine"), seconds,
-            )  # fmt: skip
+            table.add_row(*trial_row(r))
         self.show_text("#trials-rate", rate_text(summarise(records)))
 
     def on_job_ended(self, message: JobEnded) -> None:
-        live = self.query_one("#trials-live", Static)
         if message.error is not None:
-            live.update(f"trials failed: {message.error}")
+            self.show_text("#trials-live", Text(f"trials failed: {message.error}", style="bold red"))
             return
         outcome = message.result
         self._rows_shown = -1
         self._show_records(outcome.records)
-        state = "stopped" if outcome.cancelled else "finished"
-        live.update(f"batch {outcome.batch_id} {state}; log {outcome.log_path}")
+        state = Text("STOPPED", style="bold yellow") if outcome.cancelled else Text("done", style="green")
+        self.show_text("#trials-live", Text.assemble(f"batch {outcome.batch_id} ", state,
+                                                      f"; log {outcome.log_path}"))  # fmt: skip
