@@ -5,7 +5,9 @@
 #   bench/tui_smoke.sh            # uses ./.venv when present, a throw-away data root under /tmp
 #
 # Steps: wait for the header to show the connected twin, jog +x (x), open the Teach pane (2), save P0 (p),
-# show the Logs pane (6), then quit (ctrl+q) and check that the process ended (safe shutdown).
+# start a collection on the Collect pane (F3, n), put the cursor in its seed field (Tab x4) and press the
+# stop key there (space: it must stop the collection, not type), show the Logs pane (F6), then quit
+# (ctrl+q) and check that the process ended (safe shutdown).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -57,7 +59,21 @@ wait_for "teach done" 20
 sleep 1.5
 step "Teach pane after p (save P0)"
 
-tmux send-keys -t "$SESSION" 6
+tmux send-keys -t "$SESSION" F3
+sleep 1
+tmux send-keys -t "$SESSION" n
+wait_for "/s  ETA" 30
+tmux send-keys -t "$SESSION" Tab Tab Tab Tab
+wait_for "leave field" 5  # the footer's key for a focused field
+step "Collect pane, collecting, the cursor in the seed field"
+tmux send-keys -t "$SESSION" Space
+wait_for "STOPPED" 10
+sleep 0.5
+step "after space with the seed field focused (the collection stopped)"
+capture | grep -qF "leave field" && echo "the cursor is still in the seed field"
+capture | grep -qF "seed ▊  0 " && echo "the seed field still reads 0: the space stopped motion and was not typed"
+
+tmux send-keys -t "$SESSION" F6
 sleep 1
 step "Logs pane"
 

@@ -54,13 +54,16 @@ class LagReport:
 
     def flush(self) -> None:
         """Log the falls summed since the last line (called at the interval and when the clock stops)."""
+        if self._logged_at is None:
+            return
+        now = self._now()
         if self._count:
             log.warning(
                 "twin physics fell behind the wall clock %d more times in the last %.0f s (worst %.0f ms); "
                 "resynchronised each time (a busy machine: close other jobs for smoother motion)",
-                self._count, self._now() - (self._logged_at or self._now()), self._worst_s * 1e3,
+                self._count, now - self._logged_at, self._worst_s * 1e3,
             )  # fmt: skip
-        self._logged_at = self._now() if self._logged_at is not None else None
+        self._logged_at = now
         self._count, self._worst_s = 0, 0.0
 
 
