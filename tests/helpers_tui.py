@@ -13,7 +13,9 @@ from typing import Any
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import textual.app as textual_app
+from rich.cells import cell_len
 from rich.console import Console
+from textual.widgets import Static
 
 from app.ui.app import OperatorApp
 from app.ui.session import Session
@@ -33,6 +35,19 @@ def screen_text(app: OperatorApp) -> str:
                       color_system="truecolor", record=True)  # fmt: skip
     console.print(app.screen._compositor.render_update(full=True, screen_stack=app._background_screens))
     return console.export_text()
+
+
+def wrapped_lines(app) -> list[str]:
+    """Text lines of the shown widgets that are wider than their widget (they would wrap)."""
+    out = []
+    for widget in app.main_screen.query(Static):
+        if not widget.is_on_screen or widget.styles.text_wrap == "nowrap":
+            continue
+        width = widget.content_region.width
+        for line in str(widget.render()).splitlines():
+            if cell_len(line) > width:
+                out.append(f"{widget.id or type(widget).__name__} ({width} wide): {line!r}")
+    return out
 
 
 def widget_text(app: OperatorApp, selector: str) -> str:

@@ -12,9 +12,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-from helpers_tui import make_session, running_app, wait_for, widget_text
-from rich.cells import cell_len
-from textual.widgets import Button, Input, RichLog, Select, Static, Switch
+from helpers_tui import make_session, running_app, wait_for, widget_text, wrapped_lines
+from textual.widgets import Button, Input, RichLog, Select, Switch
 
 from app.control.trajectories import family_config
 from app.ui.app import PANES
@@ -23,19 +22,6 @@ from app.ui.keys import PANE_FUNCTION_KEYS
 pytestmark = pytest.mark.timeout(300)
 
 SHIPPED_MODELS = Path(__file__).resolve().parents[1] / "models"
-
-
-def wrapped_lines(app) -> list[str]:
-    """Text lines of the shown widgets that are wider than their widget (they would wrap)."""
-    out = []
-    for widget in app.main_screen.query(Static):
-        if not widget.is_on_screen or widget.styles.text_wrap == "nowrap":
-            continue
-        width = widget.content_region.width
-        for line in str(widget.render()).splitlines():
-            if cell_len(line) > width:
-                out.append(f"{widget.id or type(widget).__name__} ({width} wide): {line!r}")
-    return out
 
 
 async def _refused(pilot, app, session, key: str, selector: str, expected: str) -> None:

@@ -29,7 +29,7 @@ def _focus_chain(app) -> list:
 
 
 def _footer(app) -> str:
-    """The footer's keys as shown ("space STOP", ...); empty while it is being rebuilt after a focus change."""
+    """The footer's keys as shown ("space STOP", ...); empty while it is rebuilt after a focus change."""
     return "  ".join(f"{k.key_display or k.key} {k.description}" for k in app.query(FooterKey))
 
 

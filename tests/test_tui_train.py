@@ -7,7 +7,7 @@ import asyncio
 import json
 
 import pytest
-from helpers_tui import make_session, running_app, wait_job, widget_text
+from helpers_tui import make_session, running_app, wait_job, widget_text, wrapped_lines
 from textual.widgets import DataTable, Input, SelectionList
 
 from app.learn.synthetic import write_synthetic_dataset
@@ -30,6 +30,13 @@ async def _train(sim_profile, tmp_path):
         app.query_one("#pane-train").refresh_datasets()
         await pilot.pause(0.2)
         assert listing.option_count == 2
+        prompts = [str(listing.get_option_at_index(i).prompt) for i in range(2)]
+        assert all(p.startswith("[ ] ") for p in prompts), prompts
+        listing.select(listing.get_option_at_index(0).value)
+        await pilot.pause(0.1)
+        prompts = [str(listing.get_option_at_index(i).prompt) for i in range(2)]
+        # ticked and unticked differ in their text, not only in colour
+        assert prompts[0].startswith("[x] ") and prompts[1].startswith("[ ] "), prompts
         listing.select_all()
         app.query_one("#train-epochs", Input).value = "2"
         app.query_one("#train-threads", Input).value = "1"
@@ -43,6 +50,7 @@ async def _train(sim_profile, tmp_path):
         status = widget_text(app, "#train-status")
         last = job.history[-1]
         assert "epoch 2/2" in status
+        assert [line for line in wrapped_lines(app) if line.startswith("train-status")] == []  # no wrap
         assert f"loss train {last.train_loss:.2e}" in status and f"val {last.val_loss:.2e}" in status
         table = app.query_one("#train-table", DataTable)
         assert table.row_count >= 3

@@ -26,7 +26,7 @@ from textual.worker import Worker, WorkerState
 
 from app.ui.commands import PANE_OF_ACTION, palette_entries
 from app.ui.header import StatusHeader
-from app.ui.keys import PANE_FUNCTION_KEYS, STOP_KEYS, is_stop_key
+from app.ui.keys import PANE_FUNCTION_KEYS, STOP_KEYS, STOP_KEYS_TEXT, is_stop_key
 from app.ui.messages import BufferLogHandler, JobEnded
 from app.ui.screens.base import Pane
 from app.ui.screens.cell import CellPane
@@ -216,7 +216,9 @@ class OperatorApp(App[int]):
             return
         busy = s.jobs.current()
         if busy is not None:
-            self.notify(f"{busy.name} is running: wait, or stop it (space)", severity="warning", timeout=2)
+            self.notify(
+                f"{busy.name} is running: wait, or stop it ({STOP_KEYS_TEXT})", severity="warning", timeout=2
+            )
             return
         job = partial(fn, *args, **kwargs)
         if motion and s.needs_confirmation():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from app.ui.keys import STOP_KEYS_TEXT
+
 PANE_OF_ACTION = {
     "jog": "cell",
     "step": "cell",
@@ -24,7 +26,7 @@ _AXES = (("x", "x"), ("y", "y"), ("z", "z"), ("yaw", "yaw"))
 
 def palette_entries(profile_kind: str) -> list[tuple[str, str, str]]:
     """(title, help, action) for every action, in the order an operator looks for them."""
-    entries = [("STOP motion", "Halt every motion now (space on any pane)", "stop")]
+    entries = [("STOP motion", f"Halt every motion now ({STOP_KEYS_TEXT}, any pane, any focus)", "stop")]
     for pane_id, title in (("cell", "Cell"), ("teach", "Teach"), ("collect", "Collect"), ("train", "Train"),
                            ("trials", "Trials"), ("logs", "Logs")):  # fmt: skip
         entries.append((f"Show {title}", f"Switch to the {title} pane", f"show('{pane_id}')"))

@@ -10,6 +10,8 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Button, Label, Static
 
+from app.ui.keys import STOP_KEYS_TEXT
+
 
 class YesNoDialog(ModalScreen[bool]):
     """A question with two answers; y / n (or escape) answer from the keyboard."""
@@ -59,8 +61,8 @@ class ConfirmMotion(YesNoDialog):
             "REAL ROBOT: confirm the first motion",
             f"Profile {profile_name!r} drives the real UR5e at {arm_host} and the RG6.\n"
             f"About to: {what}.\n\n"
-            "Keep the workspace clear and the emergency stop within reach. The space bar stops motion "
-            "on every pane. Motion stays enabled until the UI is closed.",
+            "Keep the workspace clear and the emergency stop within reach. "
+            f"STOP: {STOP_KEYS_TEXT}, on every pane. Motion stays enabled until the UI is closed.",
             yes="Move the robot (y)",
             no="Cancel (n)",
         )
