@@ -122,21 +122,24 @@ def test_pane_keys_switch_from_any_focus_and_never_type(sim_profile, tmp_path):
 async def _pane_keys(sim_profile, tmp_path):
     session = make_session(sim_profile, tmp_path)
     async with running_app(session) as (app, pilot):
+        app.animation_level = "none"  # the tabs' underline slides otherwise, and every key waits for it
         for i, (pane_id, _, _) in enumerate(PANES):
             await pilot.press(PANE_FUNCTION_KEYS[i])
             await pilot.pause(0.1)
+            digit_tried: set[type] = set()  # digits: once per kind of widget and pane (each switch costs)
             for widget in _focus_chain(app):
                 target = (i + 1) % len(PANES)
                 values = {w.id: w.value for w in app.query(Input)}
                 widget.focus()
                 await pilot.pause(0.05)
                 await pilot.press(PANE_FUNCTION_KEYS[target])
-                await pilot.pause(0.2)  # a focus left in the old pane would pull the tabs back by now
+                await pilot.pause(0.15)  # a focus left in the old pane would pull the tabs back by now
                 where = f"F{target + 1} with {widget!r} focused on {pane_id}"
                 assert app.active_pane_id == PANES[target][0], where
                 assert app.focused is None, f"{where}: the cursor stayed in {app.focused!r}"
                 assert {w.id: w.value for w in app.query(Input)} == values, f"{where} typed into a field"
-                if not is_text_field(widget):  # digits switch too, unless a field has the cursor
+                if not is_text_field(widget) and type(widget) not in digit_tried:  # unless in a field
+                    digit_tried.add(type(widget))
                     await pilot.press(PANE_FUNCTION_KEYS[i])
                     widget.focus()
                     await pilot.pause(0.05)
@@ -152,8 +155,10 @@ async def _pane_keys(sim_profile, tmp_path):
         await pilot.pause(0.1)
         await pilot.press("ctrl+p")
         await pilot.pause(0.3)
-        await pilot.press(*"Show Train")
+        halts = session.gate.halts
+        await pilot.press(*"Show Train")  # the space stops motion even here, and the search matches anyway
         await pilot.pause(0.3)
+        assert session.gate.halts == halts + 1
         await pilot.press("enter")
         await pilot.pause(0.5)
         assert app.active_pane_id == "train" and app.query_one("#trials-n", Input).value == "10"

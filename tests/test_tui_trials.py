@@ -55,6 +55,10 @@ async def _one_trial(profile, tmp_path):
         job = await wait_job(pilot, session, "teach", 20)
         assert job.status == "done", job.error
         await pilot.press("5")
+        await pilot.pause(0.3)
+        models = widget_text(app, "#trials-models")  # named before the trial starts
+        assert f"coarse {profile.controller.coarse_family}: {tmp_path / 'models' / 'cube'}" in models
+        assert "trained 20" in models and "val median" in models
         job, _ = await motion_job(pilot, session, ("n",), "trials", 120)
         assert job.status in ("done", "stopped"), job.error
         log_path = tmp_path / "trials" / "cube" / "trials.jsonl"
@@ -72,3 +76,9 @@ async def _one_trial(profile, tmp_path):
         wins = 1 if record["outcome"] == "success" else 0
         assert f"{wins}/1 succeeded" in rate and "95 % CI" in rate
         assert " done; log " in widget_text(app, "#trials-live")
+        await pilot.press("l")  # the trial log as a table, one row per record
+        await pilot.pause(0.3)
+        viewer = app.screen.query_one("#log-table", DataTable)
+        assert viewer.row_count == 1
+        assert [str(c) for c in viewer.get_row_at(0)][:3] == [record["batch_id"], "1", record["outcome"]]
+        await pilot.press("escape")
