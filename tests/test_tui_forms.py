@@ -26,10 +26,11 @@ SHIPPED_MODELS = Path(__file__).resolve().parents[1] / "models"
 
 async def _refused(pilot, app, session, key: str, selector: str, expected: str) -> None:
     jobs = len(session.jobs.finished)
+    app.pane(app.active_pane_id).show_text(selector, "")
     await pilot.press(key)
+    await wait_for(pilot, lambda: expected in widget_text(app, selector), 3, f"the refusal {expected!r}")
     await pilot.pause(0.2)
     assert session.jobs.current() is None and len(session.jobs.finished) == jobs, "a refused form started"
-    assert expected in widget_text(app, selector)
 
 
 def test_forms_refuse_bad_values_and_say_what_runs(sim_profile, tmp_path):

@@ -57,8 +57,11 @@ async def _start_slow_jog(app, pilot, session, direction: int) -> None:
 async def _stop_and_check(app, pilot, session, key: str, where: str) -> None:
     halts = session.gate.halts
     await pilot.press(key)
+    # the test's key settle is short (helpers_tui.KEY_SETTLE_S): on a loaded machine the key may still be
+    # on its way to the app when press() returns
+    await wait_for(pilot, lambda: session.gate.halts > halts, 3, f"{key} to halt the arm with {where}")
     sent_at_stop = session.gate.commands_sent
-    assert session.gate.halts == halts + 1, f"{key} did not halt the arm with {where}"
+    assert session.gate.halts == halts + 1, f"{key} halted the arm more than once with {where}"
     assert session.stop_event.is_set()
     job = await wait_job(pilot, session, "jog", 20)
     assert job.status == "stopped" and job.result.cancelled, (where, job.status, job.error)
@@ -77,8 +80,8 @@ async def _stop_from_every_focus(sim_profile, tmp_path):
         direction, stopped = 1, []
         for i, (pane_id, _, _) in enumerate(PANES):
             await pilot.press(PANE_FUNCTION_KEYS[i])
+            await wait_for(pilot, lambda p=pane_id: app.active_pane_id == p, 3, f"the {pane_id} pane")
             await pilot.pause(0.2)
-            assert app.active_pane_id == pane_id
             widgets = _focus_chain(app)
             assert len(widgets) >= 2 or pane_id in ("cell", "logs"), (pane_id, widgets)
             for widget in widgets:
@@ -125,7 +128,7 @@ async def _pane_keys(sim_profile, tmp_path):
         app.animation_level = "none"  # the tabs' underline slides otherwise, and every key waits for it
         for i, (pane_id, _, _) in enumerate(PANES):
             await pilot.press(PANE_FUNCTION_KEYS[i])
-            await pilot.pause(0.1)
+            await wait_for(pilot, lambda p=pane_id: app.active_pane_id == p, 3, f"the {pane_id} pane")
             digit_tried: set[type] = set()  # digits: once per kind of widget and pane (each switch costs)
             for widget in _focus_chain(app):
                 target = (i + 1) % len(PANES)
@@ -133,22 +136,26 @@ async def _pane_keys(sim_profile, tmp_path):
                 widget.focus()
                 await pilot.pause(0.05)
                 await pilot.press(PANE_FUNCTION_KEYS[target])
-                await pilot.pause(0.15)  # a focus left in the old pane would pull the tabs back by now
                 where = f"F{target + 1} with {widget!r} focused on {pane_id}"
+                await wait_for(pilot, lambda t=target: app.active_pane_id == PANES[t][0], 3, where)
+                await pilot.pause(0.15)  # a focus left in the old pane would pull the tabs back by now
                 assert app.active_pane_id == PANES[target][0], where
                 assert app.focused is None, f"{where}: the cursor stayed in {app.focused!r}"
                 assert {w.id: w.value for w in app.query(Input)} == values, f"{where} typed into a field"
                 if not is_text_field(widget) and type(widget) not in digit_tried:  # unless in a field
                     digit_tried.add(type(widget))
                     await pilot.press(PANE_FUNCTION_KEYS[i])
+                    await wait_for(pilot, lambda p=pane_id: app.active_pane_id == p, 3, f"back to {pane_id}")
                     widget.focus()
                     await pilot.pause(0.05)
                     await pilot.press(str(target + 1))
-                    await pilot.pause(0.2)
-                    assert app.active_pane_id == PANES[target][0], f"{target + 1} from {widget!r}"
+                    what = f"{target + 1} from {widget!r}"
+                    await wait_for(pilot, lambda t=target: app.active_pane_id == PANES[t][0], 3, what)
+                    await pilot.pause(0.15)
+                    assert app.active_pane_id == PANES[target][0], what
                     assert {w.id: w.value for w in app.query(Input)} == values
                 await pilot.press(PANE_FUNCTION_KEYS[i])
-                await pilot.pause(0.1)
+                await wait_for(pilot, lambda p=pane_id: app.active_pane_id == p, 3, f"back to {pane_id}")
         # the command palette's "Show Train" from a text field of another pane
         await pilot.press("f5")
         app.query_one("#trials-n", Input).focus()
@@ -160,7 +167,8 @@ async def _pane_keys(sim_profile, tmp_path):
         await pilot.pause(0.3)
         assert session.gate.halts == halts + 1
         await pilot.press("enter")
-        await pilot.pause(0.5)
+        await wait_for(pilot, lambda: app.active_pane_id == "train", 5, "the palette to show Train")
+        await pilot.pause(0.3)  # and it stays
         assert app.active_pane_id == "train" and app.query_one("#trials-n", Input).value == "10"
 
 
@@ -178,17 +186,18 @@ async def _keyboard_flow(sim_profile, tmp_path):
         await _footer_shows(pilot, "leave field", "a field focused")
         assert "n start" not in _footer(app)  # n would be typed here: not shown
         await pilot.press("enter")
-        assert app.focused is seed  # Enter: the next field
+        await wait_for(pilot, lambda: app.focused is seed, 3, "Enter to move to the next field")
         await pilot.press("enter")
-        assert app.focused.id == "collect-start"  # after the last field, the form's button
+        await wait_for(pilot, lambda: app.focused.id == "collect-start", 3, "Enter to reach the button")
         seed.focus()
+        await pilot.pause(0.05)
         await pilot.press("n")  # in a field an action key is text (refused here: seed takes digits)
-        assert session.jobs.last() is None and "'n' refused" in seed.last_refusal
-        assert "whole number" in seed.last_refusal
+        await wait_for(pilot, lambda: "'n' refused" in seed.last_refusal, 3, "the refusal")
+        assert session.jobs.last() is None and "whole number" in seed.last_refusal
         await pilot.press("escape")
-        assert app.focused is None
+        await wait_for(pilot, lambda: app.focused is None, 3, "Escape to leave the field")
         await _footer_shows(pilot, "n start", "no focus")  # the pane's keys act again, and say so
         await pilot.press("f4", "n")  # Train with nothing ticked: refused, the reason stays in the pane
-        await pilot.pause(0.2)
-        assert "no dataset is ticked" in str(app.query_one("#train-msg").render())
+        await wait_for(pilot, lambda: "no dataset is ticked" in str(app.query_one("#train-msg").render()), 3,
+                       "the Train pane's refusal")  # fmt: skip
         assert session.jobs.last() is None
