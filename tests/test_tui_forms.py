@@ -54,10 +54,11 @@ async def _forms(sim_profile, tmp_path):
         family.value = "planar"
         await pilot.pause(0.1)
         family.value = "cone"
-        await pilot.pause(0.1)
-        assert samples.value == str(family_config(sim_profile.collect, "cone").samples)
+        cone_default = str(family_config(sim_profile.collect, "cone").samples)
+        await wait_for(pilot, lambda: samples.value == cone_default, 3, "the cone default")
         samples.focus()
         await pilot.press("end", *["backspace"] * 6, "1", "2", "3", "a")  # a letter: refused, and says why
+        await wait_for(pilot, lambda: samples.last_refusal != "", 3, "the letter to be refused")
         assert samples.value == "123"
         assert (
             samples.last_refusal
@@ -65,7 +66,7 @@ async def _forms(sim_profile, tmp_path):
         )
         await pilot.press("escape")
         family.value = "planar"
-        await pilot.pause(0.1)
+        await pilot.pause(0.5)
         assert samples.value == "123", "a change of family overwrote the count the operator typed"
 
         # Trials: a negative batch refused like a sample count; yaw only with rotation; the models named
@@ -81,8 +82,7 @@ async def _forms(sim_profile, tmp_path):
             assert f"{stage} {fam}: {tmp_path / 'models' / 'cube' / fam}  trained 2026-" in models
         assert "val median" in models and " mm / " in models
         app.query_one("#trials-rotation", Switch).value = True
-        await pilot.pause(0.2)
-        assert not yaw.disabled
+        await wait_for(pilot, lambda: not yaw.disabled, 3, "the yaw field to be enabled")
         assert "coarse cone-rot: NO MODEL in" in widget_text(app, "#trials-models")
 
         # Teach: the twin-only button shows; an error stays in the pane after its toast is gone
