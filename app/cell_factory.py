@@ -132,9 +132,9 @@ def _connect_gripper(profile: Any) -> Any:
 
 
 def _open_camera(profile: Any) -> Any:
-    from app.hw.usb_camera import UsbCamera
+    from app.hw.opencv_camera import OpenCvCamera
 
-    return UsbCamera(profile.camera).open()
+    return OpenCvCamera(profile.camera).open()
 
 
 _CONNECT: dict[str, Callable[[Any], Any]] = {

@@ -26,13 +26,13 @@ import numpy as np
 
 from app.cell_factory import open_cell, profile_for_object
 from app.config.schema import train_config_for
-from app.control.c2f_models import load_stage_model
-from app.control.collect import collect
-from app.control.collect_run import collection_profile, open_writer, render_size_px
+from app.control.collection.collect import collect
+from app.control.collection.runs import collection_profile, open_writer, render_size_px
+from app.control.collection.trajectories import FAMILY_FIELDS
+from app.control.grasping.models import load_stage_model
 from app.control.p0_store import P0, load_p0, make_p0, p0_path, p0_pose_from_object, save_p0
-from app.control.trajectories import FAMILY_FIELDS
-from app.control.trial_log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
-from app.control.trials import TrialOptions, TrialRunner
+from app.control.trials.log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
+from app.control.trials.runner import TrialOptions, TrialRunner
 from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.errors import ConfigError
 

@@ -1,6 +1,6 @@
 """Convergence figures (paper Fig. 4): where the TCP ended after each stage, relative to the true P0.
 
-``stage_offsets_mm(records)`` reads trial records (``app.control.trials``) and returns, per stage, the
+``stage_offsets_mm(records)`` reads trial records (``app.control.trials.runner``) and returns, per stage, the
 TCP position at the stage's end minus the true P0 of that trial's placement (base frame, mm).
 ``convergence_stats`` gives centroids, smallest enclosing circles (XY) and spheres (XYZ);
 ``plot_convergence`` draws the XY and XZ scatter with those circles (matplotlib Agg, no display).

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from app.cell_factory import REAL_DEVICES, MonotonicClock, connect_device, device_address, open_cell
-from app.control.motion import CartesianMotion
-from app.control.safety import SafeArm, SafetyFilter
+from app.control.motion.cartesian import CartesianMotion
+from app.control.motion.safety import SafeArm, SafetyFilter
 from app.errors import AppError, HardwareError
 from app.hw.contracts import Cell
 
@@ -30,7 +30,7 @@ MOVE_UP_M = 0.005
 MOVE_SPEED_MPS = 0.02  # the doctor's moves are slow whatever [motion] allows
 MOVE_TOLERANCE_M = 0.001  # the TCP must reach 5 mm up within this
 MOVE_ATTEMPTS = 3  # a move the control-loop watchdog stopped (a loaded PC) is tried again, and reported
-WATCHDOG_TEXT = "control loop watchdog"  # app.control.loop's HardwareError for a missed deadline
+WATCHDOG_TEXT = "control loop watchdog"  # app.control.motion.loop's HardwareError for a missed deadline
 GRIP_CLOSE_BY_MM = 30.0  # the gripper check closes this far from the open width
 GRIP_TOLERANCE_MM = 2.0
 CAMERA_WINDOW_S = 1.0

@@ -2,7 +2,7 @@
 
     python bench/bench_camera.py [--seconds 5] [--reads 1000]
 
-1. A 640x480 MJPG video file replayed by UsbCamera at 30 fps: the frame age (now - capture stamp) seen by
+1. A 640x480 MJPG video file replayed by OpenCvCamera at 30 fps: the frame age (now - capture stamp) seen by
    a consumer blocked in wait_newer, and by a 100 Hz control loop that samples latest().
 2. The RG6 driver against the emulator process on loopback: the round trip of one status-block read
    (FC3, 18 registers) through pymodbus, and the time of a 160 -> 40 mm grip on a 40 mm object.
@@ -25,8 +25,8 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
 from app.config.schema import CameraConfig, GripperConfig  # noqa: E402
+from app.hw.opencv_camera import OpenCvCamera  # noqa: E402
 from app.hw.rg6 import RG6Gripper  # noqa: E402
-from app.hw.usb_camera import UsbCamera  # noqa: E402
 
 
 def percentiles_ms(values_s: list[float]) -> str:
@@ -50,7 +50,7 @@ def bench_camera(seconds: float) -> None:
         video = Path(tmp) / "bench.avi"
         make_video(video)
         cfg = CameraConfig(source="file", device=str(video), fps=30.0)
-        with UsbCamera(cfg, loop=True) as cam:
+        with OpenCvCamera(cfg, loop=True) as cam:
             ages_wait, seq = [], cam.wait_newer(0, 5.0).seq
             end = time.monotonic() + seconds
             while time.monotonic() < end:

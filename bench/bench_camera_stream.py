@@ -1,12 +1,12 @@
-"""The emulated wrist camera (MJPEG over HTTP) through OpenCV's FFMPEG backend and UsbCamera, on this machine.
+"""The emulated wrist camera (MJPEG over HTTP) through OpenCV's FFMPEG backend and OpenCvCamera, here.
 
     python bench/bench_camera_stream.py [--seconds 5] [--fps 30] [--size 640x480]
 
 1. End-to-end latency: a stream server in its own process (as in the UR emulator) sends frames that carry
    their production instant (time.monotonic(), shared by all processes) as a black/white block code;
-   UsbCamera (camera.source = "url") grabs them. Figures: grab stamp - production (what the dataset's
+   OpenCvCamera (camera.source = "url") grabs them. Figures: grab stamp - production (what the dataset's
    frame timestamp lags the scene by), and the rate.
-2. The UR emulator with the twin backend: its rendered wrist camera as UsbCamera sees it: rate, and the
+2. The UR emulator with the twin backend: its rendered wrist camera as OpenCvCamera sees it: rate, and the
    frame age a consumer blocked in wait_newer sees (now - grab stamp, what the doctor reports).
 """
 
@@ -24,7 +24,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
 from app.config.schema import CameraConfig  # noqa: E402
-from app.hw.usb_camera import UsbCamera  # noqa: E402
+from app.hw.opencv_camera import OpenCvCamera  # noqa: E402
 
 BITS = 48  # microseconds of time.monotonic(): 8.9 years
 GRID = (6, 8)  # rows, columns of code blocks
@@ -71,7 +71,7 @@ def summary_ms(values_s: list[float]) -> str:
 def read_frames(url: str, fps: float, size: tuple[int, int], seconds: float, decode: bool) -> dict:
     cfg = CameraConfig(source="url", device=url, width_px=size[0], height_px=size[1], fps=fps)
     latency, ages, seqs = [], [], []
-    with UsbCamera(cfg) as camera:
+    with OpenCvCamera(cfg) as camera:
         frame = camera.wait_newer(0, 5.0)
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:

@@ -20,12 +20,12 @@ import numpy as np
 from common import bench_profile, machine_line, twin_p0
 
 from app.cell_factory import open_cell
-from app.control.c2f_models import load_stage_model
-from app.control.c2f_scene import TwinScene
-from app.control.coarse_to_fine import CoarseToFine
-from app.control.collect_run import render_size_px
-from app.control.trajectories import offset_to_pose
-from app.control.trials import TrialRunner
+from app.control.collection.runs import render_size_px
+from app.control.collection.trajectories import offset_to_pose
+from app.control.grasping.controller import CoarseToFine
+from app.control.grasping.models import load_stage_model
+from app.control.grasping.scene import TwinScene
+from app.control.trials.runner import TrialRunner
 from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.geometry import pose_to_matrix, yaw_of
 from app.learn.store import ModelStore

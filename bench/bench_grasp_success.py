@@ -3,7 +3,7 @@
     python bench/bench_grasp_success.py [--objects cube] [--n 50] [--conditions 0,30]
                                         [--ablation] [--models-root models] [--seed 0] [--rot]
 
-Each (object, yaw range) cell is a batch of ``--n`` trials (the paper's protocol, ``app.control.trials``)
+Each (object, yaw range) cell is a batch of ``--n`` trials (``app.control.trials.runner``)
 with the object's models of the store. ``--ablation`` adds, on the same seeds (trial i draws its start
 and placement from (seed, i) alone, so every variant sees the same scenes), single-frame vs Kalman-
 fused control and coarse-only vs coarse + refine, with the ratios. ``--rot`` servos with the rotation
@@ -21,8 +21,8 @@ from pathlib import Path
 
 from common import PAPER_SUCCESS, bench_profile, machine_line, twin_p0
 
-from app.control.trial_log import summarise
-from app.control.trials import TrialOptions
+from app.control.trials.log import summarise
+from app.control.trials.runner import TrialOptions
 from app.demo import run_trials
 
 VARIANTS = {  # name -> (fusion, refine)

@@ -30,9 +30,9 @@ from common import bench_profile, machine_line, twin_p0
 
 from app.cell_factory import open_cell
 from app.config import load_profile
-from app.control.collect import collect
-from app.control.collect_run import collection_profile, open_writer, render_size_px
-from app.control.trajectories import FAMILY_FIELDS
+from app.control.collection.collect import collect
+from app.control.collection.runs import collection_profile, open_writer, render_size_px
+from app.control.collection.trajectories import FAMILY_FIELDS
 from app.dataset.format import read_meta
 from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector

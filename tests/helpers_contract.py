@@ -2,7 +2,7 @@
 
 A rig holds one device behind its contract plus what a test needs around it: the cell clock, and for
 the real drivers the emulator processes they talk to. The same test functions run over ``twin`` (the
-MuJoCo twin, fast clock) and ``real`` (UR5eArm / RG6Gripper / UsbCamera against the protocol emulators
+MuJoCo twin, fast clock) and ``real`` (UR5eArm / RG6Gripper / OpenCvCamera against the protocol emulators
 on loopback). Emulators run in their own processes on 127.0.<200 + xdist worker>.<n> (the UR and RG6
 fixtures use 127.0.1xx and port 0, so parallel modules never collide) and are checked gone afterwards.
 """
@@ -30,7 +30,7 @@ CUBE_WIDTH_MM = 50.0  # the twin cube, 50 mm across
 # The real arm's stale-state watch (40 cycles, 80 ms) trips on this shared VM's scheduling stalls; the
 # contract suite tests the contract, the fault watch has its own tests (test_ur_faults.py).
 CONTRACT_STALE_AFTER_CYCLES = 250
-# How a stalled PC or emulator stops motion on this VM: the motion loop's deadline (app.control.loop) or
+# How a stalled PC or emulator stops motion on this VM: the motion loop's deadline (app.control.motion) or
 # the driver's stale-state watch. Tests that move the real drivers retry these, as an operator would.
 LOAD_STOPS = ("control loop watchdog", "no new robot state")
 _host_numbers = itertools.count(2)

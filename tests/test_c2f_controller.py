@@ -17,15 +17,15 @@ import pytest
 from c2f_fixtures import twin_profile, write_profile
 
 from app.config import load_profile
-from app.control.c2f_checks import LabelRange
-from app.control.c2f_models import StageModel
-from app.control.c2f_scene import TwinScene
-from app.control.coarse_to_fine import CoarseToFine
-from app.control.fusion import MeasurementNoise
-from app.control.labels import correction_to_p0
+from app.control.collection.labels import correction_to_p0
+from app.control.grasping.checks import LabelRange
+from app.control.grasping.controller import CoarseToFine
+from app.control.grasping.fusion import MeasurementNoise
+from app.control.grasping.models import StageModel
+from app.control.grasping.scene import TwinScene
 from app.control.p0_store import make_p0, pregrasp_pose_above
-from app.control.trial_log import TrialLog, read_trial_log
-from app.control.trials import TrialOptions, TrialRunner
+from app.control.trials.log import TrialLog, read_trial_log
+from app.control.trials.runner import TrialOptions, TrialRunner
 from app.hw.contracts import Cell, Frame
 from app.sim import build_twin_cell
 
@@ -221,7 +221,7 @@ def test_cancel_brakes_and_reports_cancelled(twin, profile, p0):
 
 
 def test_gripper_verifier_and_operator_confirm(twin, profile, p0):
-    from app.control.c2f_verify import GripperVerifier
+    from app.control.grasping.verify import GripperVerifier
 
     start_above(twin, profile, p0, offset_xy=(0.0, 0.0))
     oracle = Oracle(twin, TwinScene.of(twin, p0, profile))
@@ -246,7 +246,7 @@ def test_gripper_verifier_and_operator_confirm(twin, profile, p0):
 
 
 def test_gripper_verifier_reports_an_empty_grip(twin, profile):
-    from app.control.c2f_verify import GripperVerifier
+    from app.control.grasping.verify import GripperVerifier
 
     twin.gripper.move(0.0, 40.0, wait=True)  # close on nothing
     reason = GripperVerifier(twin.gripper, 50.0, 5.0).check_now()

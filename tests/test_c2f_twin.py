@@ -18,12 +18,12 @@ import pytest
 from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
 from app.config import load_profile
-from app.control.c2f_models import load_stage_model
-from app.control.c2f_scene import TwinScene, stage_errors
-from app.control.coarse_to_fine import CoarseToFine
+from app.control.grasping.controller import CoarseToFine
+from app.control.grasping.models import load_stage_model
+from app.control.grasping.scene import TwinScene, stage_errors
 from app.control.p0_store import load_p0
-from app.control.trial_log import read_trial_log
-from app.control.trials import TrialRunner
+from app.control.trials.log import read_trial_log
+from app.control.trials.runner import TrialRunner
 from app.learn.store import ModelStore
 from app.learn.train import train_from_dirs
 from app.sim import build_twin_cell

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from app.config import load_profile
-from app.control.c2f_checks import LabelRange, ServoBox, check_correction, label_range_of_model
-from app.control.c2f_stages import CoarsePolicy, RefinePolicy, oriented_target
-from app.control.fusion import ConstantTargetFilter, MeasurementNoise, TargetEstimator
+from app.control.grasping.checks import LabelRange, ServoBox, check_correction, label_range_of_model
+from app.control.grasping.fusion import ConstantTargetFilter, MeasurementNoise, TargetEstimator
+from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target
 from app.errors import ConfigError, ModelError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z, rotvec_to_quat, yaw_of
 

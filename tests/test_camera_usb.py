@@ -1,4 +1,4 @@
-"""UsbCamera with file and folder sources standing in for the device: newest-frame grabber, stale frames,
+"""OpenCvCamera with file and folder sources standing in for the device: newest-frame grabber, stale frames,
 camera loss and recovery."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from app.config.schema import CameraConfig
 from app.errors import ConfigError, HardwareError
 from app.hw.camera_guard import FrameGuard, StaleFrameError
 from app.hw.contracts import Camera, Frame
-from app.hw.usb_camera import UsbCamera
+from app.hw.opencv_camera import OpenCvCamera
 
 SIZE = (64, 48)  # small frames keep the tests fast; the real mode is 640x480
 
@@ -42,9 +42,9 @@ def write_video(path: Path, count: int) -> Path:
     return path
 
 
-def camera(device: Path, fps: float = 50.0, **kwargs) -> UsbCamera:
+def camera(device: Path, fps: float = 50.0, **kwargs) -> OpenCvCamera:
     cfg = CameraConfig(source="file", device=str(device), fps=fps, max_frame_age_s=0.2)
-    return UsbCamera(cfg, **kwargs)
+    return OpenCvCamera(cfg, **kwargs)
 
 
 def wait_until(predicate, timeout_s: float = 10.0) -> bool:
@@ -56,7 +56,7 @@ def wait_until(predicate, timeout_s: float = 10.0) -> bool:
     return False
 
 
-def collect(cam: UsbCamera, count: int) -> list[Frame]:
+def collect(cam: OpenCvCamera, count: int) -> list[Frame]:
     frames, seq = [], 0
     for _ in range(count):
         frame = cam.wait_newer(seq, timeout_s=5.0)
@@ -152,14 +152,14 @@ def test_open_errors_are_clear(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(HardwareError, match="holds no images"):
         camera(tmp_path / "empty").open()
-    with pytest.raises(ConfigError, match="UsbCamera handles 'usb' and 'file'"):
-        UsbCamera(CameraConfig(source="twin"))
+    with pytest.raises(ConfigError, match="OpenCvCamera handles 'usb' and 'file'"):
+        OpenCvCamera(CameraConfig(source="twin"))
     closed = camera(tmp_path / "empty")
     with pytest.raises(HardwareError, match="not open: call open"):
         closed.wait_newer(0, timeout_s=0.01)
 
 
 def test_usb_source_without_a_device_fails_cleanly():
-    cam = UsbCamera(CameraConfig(source="usb", device="/dev/video_does_not_exist"))
+    cam = OpenCvCamera(CameraConfig(source="usb", device="/dev/video_does_not_exist"))
     with pytest.raises(HardwareError, match="cannot open camera /dev/video_does_not_exist with V4L2"):
         cam.open()

@@ -10,9 +10,9 @@ import pytest
 from helpers_collect_kill import write_profile
 
 from app.config import load_profile
-from app.control import trajectories as tr
-from app.control.collect import collect
-from app.control.collect_run import collection_profile, open_writer, render_size_px
+from app.control.collection import trajectories as tr
+from app.control.collection.collect import collect
+from app.control.collection.runs import collection_profile, open_writer, render_size_px
 from app.control.p0_store import make_p0, pregrasp_pose_above
 from app.dataset import check_dataset, open_dataset
 from app.sim import build_twin_cell

@@ -16,9 +16,9 @@ import pytest
 from helpers_collect_kill import write_profile
 
 from app.config import load_profile
-from app.control.collect import collect
-from app.control.collect_run import collection_profile, open_writer, render_size_px
-from app.control.labels import PoseAtTime, frame_label, label_closure_error, label_error_against
+from app.control.collection.collect import collect
+from app.control.collection.labels import PoseAtTime, frame_label, label_closure_error, label_error_against
+from app.control.collection.runs import collection_profile, open_writer, render_size_px
 from app.control.p0_store import make_p0, pregrasp_pose_above
 from app.dataset import check_dataset, open_dataset
 from app.errors import HardwareError

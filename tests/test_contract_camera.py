@@ -1,6 +1,6 @@
 """The ``Camera`` contract, one suite over the twin camera and the real camera driver on the emulated stream.
 
-``real`` is ``UsbCamera`` with ``camera.source = "url"``: OpenCV's FFMPEG backend reading the UR emulator's
+``real`` is ``OpenCvCamera`` with ``camera.source = "url"``: OpenCV's FFMPEG backend reading the UR emulator's
 wrist camera, the twin scene rendered in the emulator process and served as MJPEG over HTTP. "Nothing
 comes" is, on the emulator, its stream paused; on the twin's fast clock, a wait shorter than a frame.
 """
@@ -36,11 +36,11 @@ def camera_rig(request):
         yield Rig("twin", twin.camera, twin.clock, twin=twin)
         twin.close()
         return
-    from app.hw.usb_camera import UsbCamera
+    from app.hw.opencv_camera import OpenCvCamera
 
     for emulator in ur_emulator_lifetime(camera=True, camera_size_px=SIZE_PX):
         cfg = dataclasses.replace(camera_cfg, source="url", device=emulator.camera_url)
-        with UsbCamera(cfg) as camera:
+        with OpenCvCamera(cfg) as camera:
             yield Rig("real", camera, MonotonicClock(), emulator=emulator)
 
 

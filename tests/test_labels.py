@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from app.control.labels import (
+from app.control.collection.labels import (
     PoseAtTime,
     StateRing,
     correction_to_p0,

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from app.config.schema import MotionConfig, SafetyConfig
-from app.control.loop import LoopTimer
-from app.control.motion import CartesianMotion, ServoStream, plan_cartesian, sample_cartesian
-from app.control.motion_core import RotvecChart
-from app.control.safety import SafeArm, SafetyFilter
+from app.control.motion.cartesian import CartesianMotion, ServoStream, plan_cartesian, sample_cartesian
+from app.control.motion.core import RotvecChart
+from app.control.motion.loop import LoopTimer
+from app.control.motion.safety import SafeArm, SafetyFilter
 from app.errors import HardwareError, PlanningError, SafetyError
 from app.geometry import matrix_to_rotvec, rotation_angle_between, rotvec_to_matrix
 from app.hw.contracts import ArmState

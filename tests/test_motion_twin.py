@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from app.config.loader import load_profile
-from app.control.motion import CartesianMotion, ServoStream
-from app.control.safety import SafeArm, SafetyFilter
+from app.control.motion.cartesian import CartesianMotion, ServoStream
+from app.control.motion.safety import SafeArm, SafetyFilter
 from app.geometry import matrix_to_rotvec, rotation_angle_between, rotvec_to_matrix
 
 if importlib.util.find_spec("app.sim.cell") is None:  # the twin is built in parallel

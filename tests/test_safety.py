@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.config.schema import SafetyConfig
-from app.control.safety import SafeArm, SafetyFilter
+from app.control.motion.safety import SafeArm, SafetyFilter
 from app.errors import ConfigError, HardwareError, SafetyError
 from app.geometry import matrix_to_rotvec, rotation_angle_between, rotvec_to_matrix
 from app.hw.contracts import ArmState

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from app.config import load_profile
-from app.control import trajectories as tr
+from app.control.collection import trajectories as tr
 from app.errors import ConfigError, PlanningError
 from app.geometry import pose_to_matrix, rotation_angle_between
 

@@ -21,7 +21,7 @@ import pytest
 import torch
 from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
-from app.control.trial_log import read_trial_log, wilson_interval
+from app.control.trials.log import read_trial_log, wilson_interval
 from app.learn.model import build_model, parse_arch
 from app.learn.preprocess import Normalisation
 from app.learn.store import save_model

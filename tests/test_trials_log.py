@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from app.control.c2f_scene import stage_errors
-from app.control.trial_log import (
+from app.control.grasping.scene import stage_errors
+from app.control.trials.log import (
     TrialLog,
     read_trial_log,
     records_csv,

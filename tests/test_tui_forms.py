@@ -15,7 +15,7 @@ import pytest
 from helpers_tui import make_session, running_app, wait_for, widget_text, wrapped_lines
 from textual.widgets import Button, Input, RichLog, Select, Switch
 
-from app.control.trajectories import family_config
+from app.control.collection.trajectories import family_config
 from app.ui.app import PANES
 from app.ui.keys import PANE_FUNCTION_KEYS
 

@@ -13,7 +13,7 @@ from helpers_tui import make_session, motion_job, running_app, wait_job, widget_
 from textual.widgets import DataTable
 
 from app.config import load_profile
-from app.control.trial_log import read_trial_log
+from app.control.trials.log import read_trial_log
 from app.dataset import load_for_training
 from app.learn.synthetic import write_synthetic_dataset
 from app.learn.train import train_model

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import Profile
-from app.control import CartesianMotion, SafeArm, SafetyFilter
+from app.control.motion import CartesianMotion, SafeArm, SafetyFilter
 from app.geometry import invert, pose_to_matrix, rotation_angle_between
 from app.kinematics import forward
 

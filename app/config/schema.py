@@ -239,7 +239,7 @@ class ConeRotFamilyConfig:
 
 @dataclass(frozen=True)
 class CollectConfig:
-    """[collect]: self-supervised data collection around P0 (app/control/collect.py)."""
+    """[collect]: self-supervised data collection around P0 (app/control/collection/collect.py)."""
 
     transit_speed_mps: float = num(0.2, 0.001, 0.5, "moves between capture segments (no frames)")
     transit_rot_speed_radps: float = num(0.8, 0.01, 3.0)
@@ -262,7 +262,7 @@ class CollectConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """[controller]: coarse-to-fine grasping (app/control/coarse_to_fine.py)."""
+    """[controller]: coarse-to-fine grasping (app/control/grasping/controller.py)."""
 
     coarse_family: str = choice("cone", ("cone", "cone-rot"), "model family of the coarse approach")
     refine_family: str = choice("planar", ("planar", "planar-rot"), "model family of the refinement")
@@ -299,7 +299,7 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class TrialsConfig:
-    """[trials]: grasp trials (app/control/trials.py); the paper's protocol."""
+    """[trials]: grasp trials (app/control/trials/runner.py); the paper's protocol."""
 
     start_height_m: float = num(0.12, 0.0, 0.5, "each trial starts this far above P0")
     start_offset_m: float = num(0.02, 0.0, 0.3, "random start offset up to +- this in x and y")

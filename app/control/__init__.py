@@ -1,33 +1,11 @@
-"""Control: the safety gate, jerk-limited Cartesian motion and loop timing (only the device contracts).
+"""Control, by concept (only the device contracts below it):
 
-- :mod:`app.control.safety`: ``SafetyFilter`` (workspace box, height floor, step limits) and ``SafeArm``,
-  the one gate every motion command passes.
-- :mod:`app.control.motion`: ``CartesianMotion.move_to`` (blocking), ``ServoStream`` (streamed targets),
-  ``plan_cartesian`` / ``sample_cartesian`` (pure trajectories, no arm).
-- :mod:`app.control.loop`: ``LoopTimer`` (cycles, overruns, period error, watchdog).
+- :mod:`app.control.motion`: the one safety filter (``SafeArm``), jerk-limited Cartesian moves and
+  streams, loop timing. Every other package moves the arm through it.
+- :mod:`app.control.collection`: trajectory families, labels, capture, the collection loop.
+- :mod:`app.control.grasping`: the coarse-to-fine controller, stage models, checks, fusion, verifiers.
+- :mod:`app.control.trials`: the trial runner and its crash-safe log.
+- :mod:`app.control.p0`: P0, the taught pre-grasp pose, and its geometry (its files: app.workflows).
+
+Between the packages only what a package exports is imported (``tests/test_architecture.py``).
 """
-
-from app.control.loop import LoopStats, LoopTimer
-from app.control.motion import (
-    CartesianMotion,
-    CartesianSamples,
-    MoveResult,
-    ServoStream,
-    plan_cartesian,
-    sample_cartesian,
-)
-from app.control.safety import SafeArm, SafetyDecision, SafetyFilter
-
-__all__ = [
-    "CartesianMotion",
-    "CartesianSamples",
-    "LoopStats",
-    "LoopTimer",
-    "MoveResult",
-    "SafeArm",
-    "SafetyDecision",
-    "SafetyFilter",
-    "ServoStream",
-    "plan_cartesian",
-    "sample_cartesian",
-]

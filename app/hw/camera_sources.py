@@ -276,6 +276,6 @@ def make_source(cfg: CameraConfig, stop: threading.Event, loop: bool):
             return ImageFolderSource(cfg, stop, loop)
         return VideoFileSource(cfg, stop, loop)
     raise ConfigError(
-        f"camera.source = {cfg.source!r} is not a real camera: UsbCamera handles 'usb' and 'file', and "
+        f"camera.source = {cfg.source!r} is not a real camera: OpenCvCamera handles 'usb' and 'file', and "
         f"'url' for a stream (the twin's camera is built by app.sim)"
     )

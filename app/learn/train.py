@@ -19,21 +19,20 @@ import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import torch
 
 from app.errors import ConfigError
 from app.learn.augment import augment_batch
 from app.learn.averaging import WeightAverage
-from app.learn.model import ArchSpec, build_model, init_output_bias, parse_arch
+from app.learn.loss import pose_loss
+from app.learn.model import build_model, init_output_bias, parse_arch
 from app.learn.preprocess import normalise_inplace
-from app.learn.rotations import rotation_loss
 from app.learn.trainset import prepare
-from app.learn.trainstate import Run, evaluate_prepared, load_resume_state, save_state
+from app.learn.trainstate import Run, TrainResult, evaluate_prepared, load_resume_state, save_state
 
 if TYPE_CHECKING:
     from app.config.schema import TrainConfig
@@ -59,36 +58,6 @@ class EpochStats:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
-
-
-@dataclass
-class TrainResult:
-    model_dir: Path
-    spec: ArchSpec
-    best_epoch: int
-    best_val_loss: float
-    epochs_run: int
-    stopped_reason: str  # "early_stop", "max_epochs", "cancelled"
-    device: str
-    history: list[dict[str, Any]] = field(default_factory=list)
-    val_metrics: dict[str, Any] = field(default_factory=dict)
-    samples: dict[str, int] = field(default_factory=dict)
-
-    def summary(self) -> dict[str, Any]:
-        times = [h["epoch_time_s"] for h in self.history]
-        return {
-            "model_dir": str(self.model_dir),
-            "arch": self.spec.name,
-            "input_size_px": self.spec.input_size_px,
-            "best_epoch": self.best_epoch,
-            "best_val_loss": self.best_val_loss,
-            "epochs_run": self.epochs_run,
-            "stopped_reason": self.stopped_reason,
-            "device": self.device,
-            "mean_epoch_time_s": float(np.mean(times)) if times else float("nan"),
-            "samples": self.samples,
-            "val_metrics": self.val_metrics,
-        }
 
 
 def resolve_device(name: str) -> str:
@@ -229,9 +198,9 @@ def _train_epoch(run: Run, epoch: int, stop_requested: Callable[[], bool] | None
         )
         images = normalise_inplace(images, prep.norm)  # the indexed batch is a copy: in place is safe
         t_pred, rot_pred = net(images)
-        loss_t = ((t_pred - prep.train_t[idx]) ** 2).mean(dim=1)
-        loss_r = rotation_loss(rot_pred, prep.train_rot[idx], run.spec.rotation)
-        loss = (loss_t + run.rot_weight * loss_r).mean()
+        loss = pose_loss(
+            t_pred, rot_pred, prep.train_t[idx], prep.train_rot[idx], run.spec.rotation, run.rot_weight
+        )
         run.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         run.optimizer.step()

@@ -19,16 +19,15 @@ from app.learn.averaging import WeightAverage
 from app.learn.calibration import calibrated, fit_output_calibration
 from app.learn.checkpoint import CHECKPOINT_FILE, load_checkpoint, restore_optimizer, save_checkpoint
 from app.learn.curves import plot_loss_curve
+from app.learn.loss import pose_loss
 from app.learn.metrics import pose_metrics
 from app.learn.model import ArchSpec, PoseNet
 from app.learn.preprocess import outputs_to_pose
-from app.learn.rotations import rotation_loss
 from app.learn.store import CURVE_FILE, round_to_stored_dtype, save_model
 from app.learn.trainset import PreparedData
 
 if TYPE_CHECKING:
     from app.config.schema import TrainConfig
-    from app.learn.train import TrainResult
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +84,38 @@ class Progress:
         }
         average = run.average.net if run.average is not None else None
         save_checkpoint(run.folder, run.net, self.best_state, run.optimizer, state, average)
+
+
+@dataclass
+class TrainResult:
+    """What a finished (or stopped) run produced; built by :func:`save_state`."""
+
+    model_dir: Path
+    spec: ArchSpec
+    best_epoch: int
+    best_val_loss: float
+    epochs_run: int
+    stopped_reason: str  # "early_stop", "max_epochs", "cancelled"
+    device: str
+    history: list[dict[str, Any]] = field(default_factory=list)
+    val_metrics: dict[str, Any] = field(default_factory=dict)
+    samples: dict[str, int] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        times = [h["epoch_time_s"] for h in self.history]
+        return {
+            "model_dir": str(self.model_dir),
+            "arch": self.spec.name,
+            "input_size_px": self.spec.input_size_px,
+            "best_epoch": self.best_epoch,
+            "best_val_loss": self.best_val_loss,
+            "epochs_run": self.epochs_run,
+            "stopped_reason": self.stopped_reason,
+            "device": self.device,
+            "mean_epoch_time_s": float(np.mean(times)) if times else float("nan"),
+            "samples": self.samples,
+            "val_metrics": self.val_metrics,
+        }
 
 
 @dataclass
@@ -188,8 +219,7 @@ def _predict_validation(run: Run, net: PoseNet) -> tuple[float, np.ndarray, np.n
             t_out.append(t_pred)
             r_out.append(rot_pred)
         t_pred, rot_pred = torch.cat(t_out), torch.cat(r_out)
-        loss_t = ((t_pred - prep.val_t) ** 2).mean(dim=1)
-        loss = (loss_t + run.rot_weight * rotation_loss(rot_pred, prep.val_rot, run.spec.rotation)).mean()
+        loss = pose_loss(t_pred, rot_pred, prep.val_t, prep.val_rot, run.spec.rotation, run.rot_weight)
     t_m, q = outputs_to_pose(t_pred, rot_pred, run.spec.rotation, prep.norm)
     return float(loss), t_m, q
 
@@ -210,8 +240,6 @@ def _calibrate(run: Run) -> dict[str, Any]:
 
 def save_state(run: Run, reason: str, metadata: dict[str, Any]) -> TrainResult:
     """Write the best epoch to the store (model, metadata, curve); drop the checkpoint if complete."""
-    from app.learn.train import TrainResult
-
     progress = run.progress
     if not progress.best_state:
         raise ModelError(f"training stopped ({reason}) before its first epoch completed: no model written")

@@ -2,7 +2,7 @@
 
 Everything here is plain Python (no Textual): the TUI calls these methods from thread workers and reads
 :meth:`Session.snapshot` and :attr:`Session.jobs` from a timer. Motion goes through the same layers the
-CLI uses: ``SafeArm`` + ``CartesianMotion`` for jogs, ``app.control.collect`` for collection,
+CLI uses: ``SafeArm`` + ``CartesianMotion`` for jogs, ``app.control.collection.collect`` for collection,
 ``app.learn.train`` for training. The stop key calls :meth:`Session.halt` from the UI thread: it sets
 the shared stop event that every motion loop checks each cycle and stops the arm at once.
 """
@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from app.control.loop import DEFAULT_WATCHDOG_PERIODS
-from app.control.motion import CartesianMotion, MoveResult
+from app.control.motion.cartesian import CartesianMotion, MoveResult
+from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS
+from app.control.motion.safety import SafeArm, SafetyFilter
 from app.control.p0_store import DEFAULT_DATA_ROOT
-from app.control.safety import SafeArm, SafetyFilter
 from app.errors import HardwareError, SafetyError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
 from app.hw.contracts import GripperState

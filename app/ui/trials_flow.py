@@ -1,4 +1,4 @@
-"""The Trials pane's workflow: a batch of coarse-to-fine trials through ``app.control.trials`` (the
+"""The Trials pane's workflow: a batch of coarse-to-fine trials through ``app.control.trials.runner`` (the
 same runner ``python -m app trials`` drives), with the live stage and prediction in a latest-value slot
 and the table read back from the trial log itself after every trial."""
 
@@ -85,9 +85,9 @@ def run_trials(
     ``rotation``: the object turns within +- ``yaw_range_deg`` and the -rot model families serve
     (cone-rot, planar-rot); without it the profile's families and no yaw.
     """
-    from app.control.c2f_models import load_stage_model
-    from app.control.trial_log import TrialLog, read_trial_log, summarise
-    from app.control.trials import TrialOptions, TrialRunner
+    from app.control.grasping.models import load_stage_model
+    from app.control.trials.log import TrialLog, read_trial_log, summarise
+    from app.control.trials.runner import TrialOptions, TrialRunner
     from app.learn.store import ModelStore
     from app.ui.workflows import require_twin_object
 

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import train_config_for
-from app.control.collect import CollectResult, collect
-from app.control.collect_run import open_writer, read_run_meta, resume_writer
+from app.control.collection.collect import CollectResult, collect
+from app.control.collection.runs import open_writer, read_run_meta, resume_writer
+from app.control.collection.trajectories import family_config
 from app.control.p0_store import (
     P0,
     check_reachable,
@@ -29,7 +30,6 @@ from app.control.p0_store import (
     read_p0_file,
     save_p0,
 )
-from app.control.trajectories import family_config
 from app.dataset import CheckReport, check_dataset, load_for_training
 from app.dataset.format import read_meta
 from app.errors import AppError, ConfigError, DatasetError

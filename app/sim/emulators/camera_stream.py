@@ -1,7 +1,7 @@
 """A camera over a real protocol: MJPEG over HTTP (``multipart/x-mixed-replace``), as IP cameras serve it.
 
 OpenCV's FFMPEG backend opens ``http://HOST:PORT/wrist.mjpg`` like a camera device, so the real camera
-driver (``UsbCamera`` with ``camera.source = "url"``) reads it unchanged. One producer thread makes
+driver (``OpenCvCamera`` with ``camera.source = "url"``) reads it unchanged. One producer thread makes
 frames at ``fps`` on the wall clock while at least one client watches (no client, no rendering), encodes
 each once as JPEG and publishes it; every client thread sends the newest frame it has not sent yet and
 skips the rest, so a slow client gets fresh frames late rather than a growing queue of old ones.

@@ -10,8 +10,8 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Label, ProgressBar, Select, Static
 
-from app.control.collect_run import read_run_meta
-from app.control.trajectories import FAMILIES, family_config
+from app.control.collection.runs import read_run_meta
+from app.control.collection.trajectories import FAMILIES, family_config
 from app.ui import forms, workflows
 from app.ui.messages import JobEnded
 from app.ui.screens.base import Pane

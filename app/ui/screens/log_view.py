@@ -61,7 +61,7 @@ class LogViewer(ModalScreen[None]):
             yield DataTable(id="log-table", cursor_type="row", zebra_stripes=True)
 
     def on_mount(self) -> None:
-        from app.control.trial_log import read_trial_log
+        from app.control.trials.log import read_trial_log
 
         title = self.query_one("#log-title", Label)
         table = self.query_one("#log-table", DataTable)

@@ -176,7 +176,7 @@ class TrialsPane(Pane):
     def _show_records(self, records: list[dict[str, Any]]) -> None:
         if len(records) == self._rows_shown:
             return
-        from app.control.trial_log import summarise
+        from app.control.trials.log import summarise
 
         self._rows_shown = len(records)
         table = self.query_one("#trials-table", DataTable)

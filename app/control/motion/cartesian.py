@@ -1,8 +1,8 @@
 """Blocking jerk-limited Cartesian moves through the safety gate (``CartesianMotion.move_to``).
 
-The trajectory comes from :mod:`app.control.motion_core` (straight line, phase-synchronised Ruckig,
+The trajectory comes from :mod:`app.control.motion.core` (straight line, phase-synchronised Ruckig,
 rotation-vector offset from the start orientation); this module streams it at the arm's period through
-:class:`~app.control.safety.SafeArm`, waits for the TCP to settle, honours a cancel event every cycle
+:class:`~app.control.motion.safety.SafeArm`, waits for the TCP to settle, honours a cancel event every cycle
 and stops the arm in ``finally`` whenever the move did not complete. A completed move does not stop the
 arm: it holds the last setpoint, and the next move or stream continues from it without a restart.
 """
@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.config.schema import MotionConfig
-from app.control.loop import DEFAULT_WATCHDOG_PERIODS, LoopStats, LoopTimer
-from app.control.motion_core import (
+from app.control.motion.core import (
     CartesianOtg,
     CartesianSamples,
     RotvecChart,
@@ -27,8 +26,9 @@ from app.control.motion_core import (
     point_to_point,
     sample_cartesian,
 )
-from app.control.motion_stream import ServoStream, brake_to_rest
-from app.control.safety import SafeArm
+from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopStats, LoopTimer
+from app.control.motion.safety import SafeArm
+from app.control.motion.stream import ServoStream, brake_to_rest
 from app.errors import HardwareError, PlanningError
 from app.geometry import rotation_angle_between, rotvec_to_matrix
 from app.hw.contracts import ArmState

@@ -2,8 +2,8 @@
 
 Each :meth:`ServoStream.step` is one control cycle: Ruckig's online update from its own previous output
 state (never from the measured pose, so the setpoints stay smooth whatever the arm does), the new
-setpoint through the :class:`~app.control.safety.SafeArm`, then ``wait_period``. Per-coordinate limits
-are the norm limits / sqrt(3) (see :mod:`app.control.motion_core`), so with any sequence of targets the
+setpoint through the :class:`~app.control.motion.safety.SafeArm`, then ``wait_period``. Per-coordinate limits
+are the norm limits / sqrt(3) (see :mod:`app.control.motion.core`), so with any sequence of targets the
 translational and rotational speed, acceleration and jerk stay within the configured norms.
 The rotation offset is taken from the orientation where the stream started.
 """
@@ -18,9 +18,9 @@ import numpy as np
 from ruckig import Synchronization
 
 from app.config.schema import MotionConfig
-from app.control.loop import DEFAULT_WATCHDOG_PERIODS, LoopTimer
-from app.control.motion_core import CartesianOtg, box_limits
-from app.control.safety import SafeArm
+from app.control.motion.core import CartesianOtg, box_limits
+from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopTimer
+from app.control.motion.safety import SafeArm
 from app.errors import PlanningError
 
 log = logging.getLogger(__name__)

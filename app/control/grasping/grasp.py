@@ -4,7 +4,7 @@ Moves are blocking jerk-limited ``CartesianMotion`` moves through the same safet
 capped at ``controller.descend_speed_mps``. A descent that cannot arrive (the fingers land on the object)
 or a refused move ends the trial with that reason; the motion core has already stopped the arm.
 Verification holds the lifted pose for ``controller.hold_s`` and samples the verifier
-(:mod:`app.control.c2f_verify`) every few cycles.
+(:mod:`app.control.grasping.verify`) every few cycles.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from app.control.c2f_models import StageFailure, StageRecord, error_kind
-from app.control.c2f_servo import ArmWithHistory
-from app.control.c2f_stages import stage_motion_cfg
-from app.control.c2f_verify import Confirm, GraspVerifier, Verdict, with_operator_confirm
+from app.control.grasping.models import StageFailure, StageRecord, error_kind
+from app.control.grasping.servo import ArmWithHistory
+from app.control.grasping.stages import stage_motion_cfg
+from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, with_operator_confirm
 from app.control.motion import CartesianMotion
 from app.errors import AppError, HardwareError, PlanningError, SafetyError
 from app.hw.contracts import Clock, Gripper

@@ -1,4 +1,4 @@
-"""The two visual stages as policies of the servo loop (:mod:`app.control.c2f_servo`).
+"""The two visual stages as policies of the servo loop (:mod:`app.control.grasping.servo`).
 
 - Coarse approach (cone model): the target is the estimate of P0, never below the safety height. The
   stage ends when the predicted vertical correction |dz| (tool axis) drops below

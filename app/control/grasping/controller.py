@@ -4,10 +4,10 @@
     result = controller.run()          # from where the arm is (a trial's start pose, above P0)
 
 - Coarse approach (cone model): closed loop on the camera, each new frame moves the streaming servo's
-  target (:mod:`app.control.c2f_servo`, :class:`~app.control.c2f_stages.CoarsePolicy`).
+  target (:mod:`app.control.grasping.servo`, :class:`~app.control.grasping.stages.CoarsePolicy`).
 - Planar refinement (planar / planar-rot model) at P0's height (never below the safety height).
-- Grasp (:mod:`app.control.c2f_grasp`): descend ``p0.grasp_depth_m`` below the refined pose, close with
-  the profile's force, lift, verify (:mod:`app.control.c2f_verify`), then put the object back and rise.
+- Grasp (:mod:`app.control.grasping.grasp`): descend ``p0.grasp_depth_m`` below the refined pose, close with
+  the profile's force, lift, verify (:mod:`app.control.grasping.verify`), then put the object back and rise.
 
 Every prediction is sanity-checked before it moves the arm; a failure ends the run with a kind and a
 reason in the result (never an exception for a failed grasp). ``cancel_event`` is checked every cycle;
@@ -26,18 +26,18 @@ from typing import Any
 
 import numpy as np
 
-from app.control.c2f_checks import ServoBox
-from app.control.c2f_grasp import GraspStage
-from app.control.c2f_models import (
+from app.control.grasping.checks import ServoBox
+from app.control.grasping.grasp import GraspStage
+from app.control.grasping.models import (
     PredictionEvent,
     StageFailure,
     StageModel,
     StageRecord,
     inference_threads,
 )
-from app.control.c2f_servo import ArmWithHistory, ServoContext, VisualServo
-from app.control.c2f_stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
-from app.control.c2f_verify import Confirm, GraspVerifier, Verdict, build_verifier
+from app.control.grasping.servo import ArmWithHistory, ServoContext, VisualServo
+from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
+from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
 from app.control.p0_store import P0
 
 log = logging.getLogger(__name__)

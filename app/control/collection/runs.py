@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from app import __version__
+from app.control.collection.trajectories import FAMILIES, family_config, family_params
 from app.control.p0_store import P0, check_object_name, p0_path
-from app.control.trajectories import FAMILIES, family_config, family_params
 from app.dataset import STORAGE_SIZE, DatasetWriter
 from app.dataset.format import read_meta
 from app.errors import ConfigError, DatasetError

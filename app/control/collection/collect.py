@@ -3,7 +3,8 @@
 ``collect(cell, profile, p0, family, n, writer, progress_cb, stop_event)`` drives the arm through the
 motion core (jerk-limited ``CartesianMotion`` behind the safety-filtered gate), captures frames
 continuously while it moves along each capture segment, labels each with the pose at the frame's own
-timestamp (:mod:`app.control.labels`) and appends it to a :class:`~app.dataset.DatasetWriter` until the
+timestamp (:mod:`app.control.collection.labels`) and appends it to a
+:class:`~app.dataset.DatasetWriter` until the
 dataset holds ``n`` samples. No printing: progress goes to ``progress_cb``, a set ``stop_event`` brakes
 the arm to rest and returns (the dataset stays valid and resumable). Called by the CLI and the TUI.
 
@@ -23,11 +24,8 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import MotionConfig
-from app.control.collect_capture import CapturingSafeArm, FrameCapture, RateMeter, SampleSink
-from app.control.motion import CartesianMotion
-from app.control.p0_store import P0
-from app.control.safety import SafetyFilter
-from app.control.trajectories import (
+from app.control.collection.capture import CapturingSafeArm, FrameCapture, RateMeter, SampleSink
+from app.control.collection.trajectories import (
     Segment,
     check_region_in_workspace,
     family_config,
@@ -36,6 +34,8 @@ from app.control.trajectories import (
     pose_to_offset,
     region_of,
 )
+from app.control.motion import CartesianMotion, SafetyFilter
+from app.control.p0_store import P0
 from app.dataset.reader import open_dataset
 from app.geometry import pose_to_matrix, rotation_angle_between
 

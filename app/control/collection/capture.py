@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from app.control.labels import StateRing, frame_label
-from app.control.safety import SafeArm, SafetyFilter
+from app.control.collection.labels import StateRing, frame_label
+from app.control.motion import SafeArm, SafetyFilter
 from app.errors import HardwareError
 from app.hw.contracts import Arm, ArmState, Camera, Frame
 

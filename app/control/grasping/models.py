@@ -18,8 +18,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.control.c2f_checks import LabelRange, label_range_of_model
-from app.control.fusion import MeasurementNoise
+from app.control.grasping.checks import LabelRange, label_range_of_model
+from app.control.grasping.fusion import MeasurementNoise
 
 log = logging.getLogger(__name__)
 

@@ -3,8 +3,8 @@
 Each trial: open the gripper, move to a start pose ``trials.start_height_m`` above P0 with a random
 offset (+- ``trials.start_offset_m`` in x and y); on the twin place the object anew (+-
 ``trials.object_offset_m`` from its taught place, and a yaw within +- ``yaw_range_deg``); then coarse ->
-refine -> grasp -> release (:class:`~app.control.coarse_to_fine.CoarseToFine`) -> return to the start
-pose. The record (:mod:`app.control.trial_log`) is on disk before the next trial begins. Trial ``i`` of
+refine -> grasp -> release (:class:`~app.control.grasping.controller.CoarseToFine`) -> return to the start
+pose. The record (:mod:`app.control.trials.log`) is on disk before the next trial begins. Trial ``i`` of
 a batch draws its randomness from ``(seed, i)`` alone, so any trial can be re-run by itself.
 
 On the twin the planar error of each stage is measured against the true P0 of the placed object (P0
@@ -23,17 +23,24 @@ from typing import Any
 
 import numpy as np
 
-from app.control.c2f_checks import ServoBox
-from app.control.c2f_models import PredictionEvent, StageModel, StageRecord
-from app.control.c2f_scene import TwinScene, stage_errors
-from app.control.c2f_servo import ArmWithHistory
-from app.control.c2f_stages import stage_motion_cfg
-from app.control.c2f_verify import Confirm
-from app.control.coarse_to_fine import C2FResult, CoarseToFine, ring_capacity
+from app.control.collection import offset_to_pose
+from app.control.grasping import (
+    ArmWithHistory,
+    C2FResult,
+    CoarseToFine,
+    Confirm,
+    PredictionEvent,
+    ServoBox,
+    StageModel,
+    StageRecord,
+    TwinScene,
+    ring_capacity,
+    stage_errors,
+    stage_motion_cfg,
+)
 from app.control.motion import CartesianMotion
 from app.control.p0_store import P0
-from app.control.trajectories import offset_to_pose
-from app.control.trial_log import TRIAL_RECORD_FORMAT, TrialLog, summarise
+from app.control.trials.log import TRIAL_RECORD_FORMAT, TrialLog, summarise
 from app.errors import AppError
 
 log = logging.getLogger(__name__)

@@ -1,10 +1,14 @@
-"""The cell's USB camera (``app.hw.contracts.Camera``) with a latest-frame grabber thread.
+"""The cell's camera over OpenCV (``app.hw.contracts.Camera``) with a latest-frame grabber thread.
+
+The source is what ``camera.source`` names (``app.hw.camera_sources``): ``"usb"`` a V4L2 device, ``"url"``
+an MJPEG stream over HTTP (an IP camera, the UR emulator's wrist camera), ``"file"`` a video file or an
+image folder standing in.
 
 Camera stacks queue frames, so a reader slower than the camera gets old images; one daemon thread owns
 the capture, grabs without pause, stamps each frame with ``time.monotonic()`` right after the grab and
 keeps only the newest (OpenCV issue #13145). Consumers read ``latest()`` or block in ``wait_newer``.
 ``max_failed_grabs`` failures in a row mark the camera unhealthy (logged, in ``health()``) and start
-reopen attempts. ``camera.source = "file"`` replays a video file or an image folder instead.
+reopen attempts.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ class CameraHealth:
     mode: str  # the mode actually delivered (read back from the device)
 
 
-class UsbCamera:
+class OpenCvCamera:
     """``Camera`` over OpenCV; ``open()`` starts it (the constructor touches no device)."""
 
     def __init__(
@@ -66,7 +70,7 @@ class UsbCamera:
 
     # --- lifecycle --------------------------------------------------------------------------------------
 
-    def open(self) -> UsbCamera:
+    def open(self) -> OpenCvCamera:
         """Open the source (HardwareError if it cannot be opened) and start the grabber thread."""
         if self._thread is not None:
             return self
@@ -87,7 +91,7 @@ class UsbCamera:
         with self._cond:
             self._cond.notify_all()
 
-    def __enter__(self) -> UsbCamera:
+    def __enter__(self) -> OpenCvCamera:
         return self.open()
 
     def __exit__(self, *exc) -> None:

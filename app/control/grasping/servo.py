@@ -1,9 +1,11 @@
 """The visual servo loop shared by the coarse approach and the planar refinement.
 
 One control cycle per :meth:`ServoStream.step`. Whenever the camera has a new frame, the stage's model
-predicts the correction to P0, the correction is sanity-checked (:mod:`app.control.c2f_checks`), composed
+predicts the correction to P0, the correction is sanity-checked (:mod:`app.control.grasping.checks`),
+composed
 with the TCP pose *at the frame's capture instant* (interpolated from the state ring, as the labels
-were) into a measurement of P0 in the base frame, optionally fused (:mod:`app.control.fusion`), shaped by
+were) into a measurement of P0 in the base frame, optionally fused (:mod:`app.control.grasping.fusion`),
+shaped by
 the stage's policy into a servo target, checked against the servo box, and handed to the jerk-limited
 stream. A bad prediction or target stops the arm at once (nothing of it is sent); a cancel, a timeout or
 a stage end brakes the stream to rest. Stale frames pause the servo (brake, hold) and stop the trial
@@ -21,13 +23,11 @@ from typing import Protocol
 import numpy as np
 
 from app.config.schema import MotionConfig, SafetyConfig
-from app.control.c2f_checks import ServoBox, check_correction
-from app.control.c2f_models import PredictionEvent, StageFailure, StageModel, StageRecord, error_kind
-from app.control.collect_capture import CapturingSafeArm
-from app.control.fusion import TargetEstimator
-from app.control.labels import StateRing, correction_matrix
-from app.control.motion import ServoStream
-from app.control.safety import SafetyFilter
+from app.control.collection import CapturingSafeArm, StateRing, correction_matrix
+from app.control.grasping.checks import ServoBox, check_correction
+from app.control.grasping.fusion import TargetEstimator
+from app.control.grasping.models import PredictionEvent, StageFailure, StageModel, StageRecord, error_kind
+from app.control.motion import SafetyFilter, ServoStream
 from app.errors import AppError, HardwareError
 from app.geometry import apply_relative
 from app.hw.contracts import Arm, ArmState, Camera, Clock, Frame

@@ -1,0 +1,19 @@
+"""Collection: the scripted trajectory families around P0, the labels (the pose at a frame's instant
+back to P0), frame capture beside the motion, and the collection loop."""
+
+from app.control.collection.capture import CapturingSafeArm
+from app.control.collection.collect import CollectProgress, CollectResult, collect
+from app.control.collection.labels import StateRing, correction_matrix
+from app.control.collection.trajectories import FAMILIES, family_config, offset_to_pose
+
+__all__ = [
+    "FAMILIES",
+    "CapturingSafeArm",
+    "CollectProgress",
+    "CollectResult",
+    "StateRing",
+    "collect",
+    "correction_matrix",
+    "family_config",
+    "offset_to_pose",
+]
