@@ -35,7 +35,7 @@ from app.control.collection.trajectories import (
     region_of,
 )
 from app.control.motion import CartesianMotion, SafetyFilter
-from app.control.p0_store import P0
+from app.control.p0 import P0
 from app.dataset.reader import open_dataset
 from app.geometry import pose_to_matrix, rotation_angle_between
 

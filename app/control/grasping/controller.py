@@ -38,7 +38,7 @@ from app.control.grasping.models import (
 from app.control.grasping.servo import ArmWithHistory, ServoContext, VisualServo
 from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
-from app.control.p0_store import P0
+from app.control.p0 import P0
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from app.control.p0_store import P0
+from app.control.p0 import P0
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 
 log = logging.getLogger(__name__)

@@ -39,7 +39,7 @@ from app.control.grasping import (
     stage_motion_cfg,
 )
 from app.control.motion import CartesianMotion
-from app.control.p0_store import P0
+from app.control.p0 import P0
 from app.control.trials.log import TRIAL_RECORD_FORMAT, TrialLog, summarise
 from app.errors import AppError
 

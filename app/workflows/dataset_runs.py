@@ -15,10 +15,11 @@ from typing import Any
 
 from app import __version__
 from app.control.collection.trajectories import FAMILIES, family_config, family_params
-from app.control.p0_store import P0, check_object_name, p0_path
+from app.control.p0 import P0, check_object_name
 from app.dataset import STORAGE_SIZE, DatasetWriter
 from app.dataset.format import read_meta
 from app.errors import ConfigError, DatasetError
+from app.workflows.p0_store import p0_path
 
 LABEL_CONVENTION = (
     "t_xyz_m, q_wxyz: T_tcp_p0 = relative_pose(P_i, P0), P0 seen from the TCP frame at the frame's "

@@ -1,9 +1,5 @@
-"""P0, the taught pre-grasp pose of one object, stored as small human-readable JSON.
-
-Layout under the data root (default ``./data``)::
-
-    objects/<object>/p0.json                  the current P0
-    objects/<object>/p0-<taught_at>.json      earlier versions, kept when a new P0 is taught
+"""P0, the taught pre-grasp pose of one object: the value, how it is made and read from its JSON form,
+and the geometry that puts it above an object. Its files are storage: :mod:`app.workflows.p0_store`.
 
 Datasets and models refer to a P0 by object name and its ``taught_at`` stamp, and copy the pose itself,
 so a dataset stays meaningful after P0 is taught again.
@@ -11,14 +7,10 @@ so a dataset stays meaningful after P0 is taught again.
 
 from __future__ import annotations
 
-import json
-import logging
 import math
-import os
 import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,11 +19,7 @@ from app.errors import ConfigError, DatasetError
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 from app.kinematics import inverse
 
-log = logging.getLogger(__name__)
-
 P0_FORMAT = "p0/1"
-P0_FILE = "p0.json"
-DEFAULT_DATA_ROOT = Path("data")
 _OBJECT_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 # Tool pointing down: the tool z axis is the base -z axis.
 _TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -82,14 +70,6 @@ def check_object_name(name: str) -> str:
     return name
 
 
-def object_dir(data_root: Path | str, object_name: str) -> Path:
-    return Path(data_root) / "objects" / check_object_name(object_name)
-
-
-def p0_path(data_root: Path | str, object_name: str) -> Path:
-    return object_dir(data_root, object_name) / P0_FILE
-
-
 def now_stamp() -> str:
     return datetime.now(UTC).isoformat(timespec="microseconds").replace("+00:00", "Z")
 
@@ -121,59 +101,10 @@ def make_p0(
     )
 
 
-def save_p0(data_root: Path | str, p0: P0) -> Path:
-    """Write ``p0.json`` atomically; an existing one is kept as ``p0-<its taught_at>.json``."""
-    path = p0_path(data_root, p0.object_name)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        archived = _archive_name(path)
-        os.replace(path, archived)
-        log.info("previous P0 of %s kept as %s", p0.object_name, archived.name)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(p0.to_json(), indent=2) + "\n")
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    log.info("P0 of %s saved to %s", p0.object_name, path)
-    return path
-
-
-def _archive_name(path: Path) -> Path:
-    try:
-        stamp = json.loads(path.read_text()).get("taught_at", "")
-    except (OSError, ValueError):
-        stamp = ""
-    if not isinstance(stamp, str) or not stamp:
-        stamp = datetime.fromtimestamp(path.stat().st_mtime, UTC).isoformat()
-    safe = re.sub(r"[^0-9A-Za-z.]", "", stamp.replace("+00:00", "Z"))
-    candidate = path.with_name(f"p0-{safe}.json")
-    n = 1
-    while candidate.exists():
-        candidate = path.with_name(f"p0-{safe}-{n}.json")
-        n += 1
-    return candidate
-
-
-def load_p0(data_root: Path | str, object_name: str, profile_arg: str = "sim") -> P0:
-    """The current P0 of an object; a clear error naming the teach command if there is none."""
-    path = p0_path(data_root, object_name)
-    if not path.is_file():
-        root = "" if Path(data_root) == DEFAULT_DATA_ROOT else f" --data-root {data_root}"
-        raise DatasetError(
-            f"no P0 for object {object_name!r} ({path} does not exist): teach it first with "
-            f"`python -m app teach --profile {profile_arg} --object {object_name}{root}` "
-            f"(on the twin add --from-object)"
-        )
-    return read_p0_file(path)
-
-
-def read_p0_file(path: Path) -> P0:
-    try:
-        raw = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path} is not readable JSON ({exc}): teach P0 again") from exc
+def p0_from_json(raw: Any, where: str) -> P0:
+    """A P0 from its JSON form; ``where`` (the file) names the source in the error."""
     if not isinstance(raw, dict) or raw.get("format") != P0_FORMAT:
-        raise DatasetError(f"{path} is not a P0 file (format {P0_FORMAT!r} expected): teach P0 again")
+        raise DatasetError(f"{where} is not a P0 file (format {P0_FORMAT!r} expected): teach P0 again")
     try:
         pose = [float(v) for v in raw["pose_in_base"]]
         if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
@@ -191,12 +122,7 @@ def read_p0_file(path: Path) -> P0:
             extra=dict(raw.get("extra", {})),
         )
     except (KeyError, TypeError, ValueError) as exc:
-        raise DatasetError(f"{path}: P0 field missing or malformed ({exc}): teach P0 again") from exc
-
-
-def list_p0_versions(data_root: Path | str, object_name: str) -> list[Path]:
-    """The archived P0 files of an object, oldest first (the current one is not included)."""
-    return sorted(object_dir(data_root, object_name).glob("p0-*.json"))
+        raise DatasetError(f"{where}: P0 field missing or malformed ({exc}): teach P0 again") from exc
 
 
 def pregrasp_pose_above(
