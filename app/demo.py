@@ -27,14 +27,15 @@ import numpy as np
 from app.cell_factory import open_cell, profile_for_object
 from app.config.schema import train_config_for
 from app.control.collection.collect import collect
-from app.control.collection.runs import collection_profile, open_writer, render_size_px
 from app.control.collection.trajectories import FAMILY_FIELDS
 from app.control.grasping.models import load_stage_model
-from app.control.p0_store import P0, load_p0, make_p0, p0_path, p0_pose_from_object, save_p0
+from app.control.p0 import P0, make_p0, p0_pose_from_object
 from app.control.trials.log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
 from app.control.trials.runner import TrialOptions, TrialRunner
 from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.errors import ConfigError
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
+from app.workflows.p0_store import load_p0, p0_path, save_p0
 
 log = logging.getLogger(__name__)
 

@@ -27,12 +27,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.config import load_profile
 from app.control.collection.collect import collect
 from app.control.collection.labels import label_closure_error
-from app.control.collection.runs import collection_profile, open_writer, render_size_px
 from app.control.collection.trajectories import family_config
-from app.control.p0_store import make_p0, pregrasp_pose_above
+from app.control.p0 import make_p0, pregrasp_pose_above
 from app.dataset import check_dataset, open_dataset
 from app.errors import AppError
 from app.sim import build_twin_cell
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
 
 
 def run_once(profile, family: str, samples: int, folder: Path) -> dict:

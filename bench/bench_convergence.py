@@ -20,7 +20,6 @@ import numpy as np
 from common import bench_profile, machine_line, twin_p0
 
 from app.cell_factory import open_cell
-from app.control.collection.runs import render_size_px
 from app.control.collection.trajectories import offset_to_pose
 from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.models import load_stage_model
@@ -29,6 +28,7 @@ from app.control.trials.runner import TrialRunner
 from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.geometry import pose_to_matrix, yaw_of
 from app.learn.store import ModelStore
+from app.workflows.dataset_runs import render_size_px
 
 
 def run_grid(args: argparse.Namespace) -> list[dict]:

@@ -31,13 +31,13 @@ from common import bench_profile, machine_line, twin_p0
 from app.cell_factory import open_cell
 from app.config import load_profile
 from app.control.collection.collect import collect
-from app.control.collection.runs import collection_profile, open_writer, render_size_px
 from app.control.collection.trajectories import FAMILY_FIELDS
 from app.dataset.format import read_meta
 from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore, load_model
 from app.learn.train import train_from_dirs
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
 
 # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, start yaws drawn in 5
 # shares of the range). Set A: 4 shares and another seed. Set B, a second test set made after the

@@ -25,12 +25,12 @@ import numpy as np
 from common import bench_profile, machine_line, twin_p0
 
 from app.cell_factory import open_cell
-from app.control.collection.runs import render_size_px
 from app.control.grasping.stages import correction_yaw_rad
 from app.geometry import invert, pose_to_matrix, rot_z, yaw_of
 from app.kinematics.ur5e import inverse
 from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore
+from app.workflows.dataset_runs import render_size_px
 
 SETTLE_S = 0.3
 

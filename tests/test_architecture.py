@@ -52,7 +52,7 @@ def _offenders(files: list[Path], forbidden: tuple[str, ...]) -> list[str]:
 def test_the_scan_sees_imports():
     found = imported_modules(APP / "ui" / "app.py")
     assert "textual.app" in found and "app.ui.session" in found
-    assert "app.control.p0_store" in imported_modules(APP / "ui" / "workflows.py")
+    assert "app.workflows.p0_store" in imported_modules(APP / "ui" / "workflows.py")
 
 
 def test_nothing_below_the_ui_imports_textual():

@@ -23,7 +23,7 @@ from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.fusion import MeasurementNoise
 from app.control.grasping.models import StageModel
 from app.control.grasping.scene import TwinScene
-from app.control.p0_store import make_p0, pregrasp_pose_above
+from app.control.p0 import make_p0, pregrasp_pose_above
 from app.control.trials.log import TrialLog, read_trial_log
 from app.control.trials.runner import TrialOptions, TrialRunner
 from app.hw.contracts import Cell, Frame

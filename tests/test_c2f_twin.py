@@ -21,12 +21,12 @@ from app.config import load_profile
 from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.models import load_stage_model
 from app.control.grasping.scene import TwinScene, stage_errors
-from app.control.p0_store import load_p0
 from app.control.trials.log import read_trial_log
 from app.control.trials.runner import TrialRunner
 from app.learn.store import ModelStore
 from app.learn.train import train_from_dirs
 from app.sim import build_twin_cell
+from app.workflows.p0_store import load_p0
 
 PROFILE = twin_profile(
     "c2f-twin-test",

@@ -12,10 +12,10 @@ from helpers_collect_kill import write_profile
 from app.config import load_profile
 from app.control.collection import trajectories as tr
 from app.control.collection.collect import collect
-from app.control.collection.runs import collection_profile, open_writer, render_size_px
-from app.control.p0_store import make_p0, pregrasp_pose_above
+from app.control.p0 import make_p0, pregrasp_pose_above
 from app.dataset import check_dataset, open_dataset
 from app.sim import build_twin_cell
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
 
 TRACK_M = 5e-4  # the simulated arm follows its setpoints within this (and within the region by as much)
 TRACK_RAD = 5e-3

@@ -18,11 +18,11 @@ from helpers_collect_kill import write_profile
 from app.config import load_profile
 from app.control.collection.collect import collect
 from app.control.collection.labels import PoseAtTime, frame_label, label_closure_error, label_error_against
-from app.control.collection.runs import collection_profile, open_writer, render_size_px
-from app.control.p0_store import make_p0, pregrasp_pose_above
+from app.control.p0 import make_p0, pregrasp_pose_above
 from app.dataset import check_dataset, open_dataset
 from app.errors import HardwareError
 from app.sim import build_twin_cell
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
 
 TRUTH_TOL_M = 2e-6  # a label must match the true TCP at its frame instant this closely
 TRUTH_TOL_RAD = 2e-5

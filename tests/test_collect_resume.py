@@ -15,10 +15,11 @@ from app.cli import main
 from app.config import load_profile
 from app.control.collection import trajectories as tr
 from app.control.collection.collect import RESUME_MIN_REMAINING_M, collect
-from app.control.collection.runs import collection_profile, open_writer, render_size_px, resume_writer
-from app.control.p0_store import load_p0, make_p0, save_p0
+from app.control.p0 import make_p0
 from app.dataset import check_dataset, open_dataset
 from app.sim import build_twin_cell
+from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px, resume_writer
+from app.workflows.p0_store import load_p0, save_p0
 
 FAMILY = "planar"
 SAMPLES = 150

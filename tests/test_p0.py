@@ -5,15 +5,16 @@ import json
 import numpy as np
 import pytest
 
-from app.control import p0_store
+from app.control import p0 as p0_values
 from app.errors import ConfigError, DatasetError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z, yaw_of
+from app.workflows import p0_store
 
 POSE = np.array([0.05, -0.45, 0.15, np.pi, 0.0, 0.0])
 
 
 def test_save_and_load_round_trip(tmp_path):
-    p0 = p0_store.make_p0("cube", POSE, 0.12, 90.0, method="from-object", profile_name="sim")
+    p0 = p0_values.make_p0("cube", POSE, 0.12, 90.0, method="from-object", profile_name="sim")
     path = p0_store.save_p0(tmp_path, p0)
     assert path == tmp_path / "objects" / "cube" / "p0.json"
     raw = json.loads(path.read_text())  # human-readable JSON with the conventions spelled out
@@ -26,11 +27,11 @@ def test_save_and_load_round_trip(tmp_path):
 
 
 def test_teaching_again_keeps_the_previous_version(tmp_path):
-    first = p0_store.make_p0("cube", POSE, 0.12, 90.0)
+    first = p0_values.make_p0("cube", POSE, 0.12, 90.0)
     p0_store.save_p0(tmp_path, first)
-    second = p0_store.make_p0("cube", POSE + np.array([0.01, 0, 0, 0, 0, 0]), 0.10, 80.0)
+    second = p0_values.make_p0("cube", POSE + np.array([0.01, 0, 0, 0, 0, 0]), 0.10, 80.0)
     p0_store.save_p0(tmp_path, second)
-    third = p0_store.make_p0("cube", POSE + np.array([0.02, 0, 0, 0, 0, 0]), 0.10, 80.0)
+    third = p0_values.make_p0("cube", POSE + np.array([0.02, 0, 0, 0, 0, 0]), 0.10, 80.0)
     p0_store.save_p0(tmp_path, third)
     assert p0_store.load_p0(tmp_path, "cube") == third
     versions = p0_store.list_p0_versions(tmp_path, "cube")
@@ -47,11 +48,11 @@ def test_missing_p0_names_the_teach_command(tmp_path):
 
 def test_bad_names_and_values_are_refused(tmp_path):
     with pytest.raises(ConfigError, match="folder name"):
-        p0_store.make_p0("../etc", POSE, 0.1, 50.0)
+        p0_values.make_p0("../etc", POSE, 0.1, 50.0)
     with pytest.raises(ConfigError, match="grasp depth"):
-        p0_store.make_p0("cube", POSE, -0.1, 50.0)
+        p0_values.make_p0("cube", POSE, -0.1, 50.0)
     with pytest.raises(ConfigError, match="6 finite"):
-        p0_store.make_p0("cube", [0, 0, np.nan, 0, 0, 0], 0.1, 50.0)
+        p0_values.make_p0("cube", [0, 0, np.nan, 0, 0, 0], 0.1, 50.0)
     path = p0_store.p0_path(tmp_path, "cube")
     path.parent.mkdir(parents=True)
     path.write_text('{"format": "p0/1", "object": "cube"}')
@@ -63,14 +64,14 @@ def test_pregrasp_pose_points_the_tool_down_above_the_object_with_its_yaw():
     obj = np.eye(4)
     obj[:3, :3] = rot_z(0.3)
     obj[:3, 3] = [0.02, -0.5, 0.025]
-    pose = p0_store.pregrasp_pose_above(matrix_to_pose(obj), 0.12)
+    pose = p0_values.pregrasp_pose_above(matrix_to_pose(obj), 0.12)
     t = pose_to_matrix(pose)
     assert np.allclose(t[:3, 3], [0.02, -0.5, 0.145])
     assert np.allclose(t[:3, 2], [0, 0, -1])  # tool z axis down
     assert yaw_of(t[:3, :3]) == pytest.approx(0.3)  # tool x along the object's x
     # from a tool yawed near 0.3 + pi the half-turn-symmetric grasp is chosen instead of spinning
     near = rot_z(0.3 + np.pi - 0.1) @ np.diag([1.0, -1.0, -1.0])
-    flipped = pose_to_matrix(p0_store.pregrasp_pose_above(matrix_to_pose(obj), 0.12, near_tool_rot=near))
+    flipped = pose_to_matrix(p0_values.pregrasp_pose_above(matrix_to_pose(obj), 0.12, near_tool_rot=near))
     assert np.allclose(flipped[:3, 0], -t[:3, 0]) and np.allclose(flipped[:3, 2], [0, 0, -1])
 
 

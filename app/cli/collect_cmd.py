@@ -24,16 +24,16 @@ from app.cell_factory import MonotonicClock, open_cell, profile_for_object  # no
 from app.cli.output import add_common, emit
 from app.config import load_profile
 from app.control.collection.collect import CollectProgress, collect
-from app.control.collection.runs import (
+from app.control.collection.trajectories import FAMILIES, family_config
+from app.errors import ConfigError
+from app.workflows.dataset_runs import (
     collection_profile,
     open_writer,
     read_run_meta,
     render_size_px,
     resume_writer,
 )
-from app.control.collection.trajectories import FAMILIES, family_config
-from app.control.p0_store import DEFAULT_DATA_ROOT, load_p0
-from app.errors import ConfigError
+from app.workflows.p0_store import DEFAULT_DATA_ROOT, load_p0
 
 log = logging.getLogger(__name__)
 

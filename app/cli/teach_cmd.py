@@ -15,16 +15,9 @@ from app.cell_factory import profile_for_object
 from app.cli.collect_cmd import build_cell
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.p0_store import (
-    DEFAULT_DATA_ROOT,
-    check_reachable,
-    list_p0_versions,
-    make_p0,
-    p0_path,
-    p0_pose_from_object,
-    save_p0,
-)
+from app.control.p0 import check_reachable, make_p0, p0_pose_from_object
 from app.errors import ConfigError
+from app.workflows.p0_store import DEFAULT_DATA_ROOT, list_p0_versions, p0_path, save_p0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

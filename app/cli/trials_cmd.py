@@ -22,13 +22,13 @@ from app.cell_factory import profile_for_object
 from app.cli.collect_cmd import EXIT_INTERRUPTED, build_cell, sigint_sets
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.collection.runs import render_size_px
 from app.control.grasping.models import load_stage_model
-from app.control.p0_store import DEFAULT_DATA_ROOT
 from app.control.trials.log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
 from app.control.trials.runner import TrialOptions, TrialProgress, TrialRunner
 from app.demo import ensure_twin_p0
 from app.errors import ConfigError
+from app.workflows.dataset_runs import render_size_px
+from app.workflows.p0_store import DEFAULT_DATA_ROOT
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

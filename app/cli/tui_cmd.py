@@ -10,7 +10,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from app.control.p0_store import DEFAULT_DATA_ROOT
+from app.workflows.p0_store import DEFAULT_DATA_ROOT
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

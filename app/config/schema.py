@@ -178,7 +178,7 @@ class FamilyTrainConfig:
 
 @dataclass(frozen=True)
 class TeachConfig:
-    """[teach]: P0, the pre-grasp pose (app/control/p0_store.py)."""
+    """[teach]: P0, the pre-grasp pose (app/workflows/p0_store.py)."""
 
     pregrasp_height_m: float = num(0.12, 0.01, 0.5, "--from-object: TCP this far above the object origin")
     grasp_depth_m: float = num(0.12, 0.0, 0.5, "descend this far below P0 before closing")

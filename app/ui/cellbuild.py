@@ -2,7 +2,7 @@
 
 Both cells come from :mod:`app.cell_factory`, as for the CLI. The twin runs on the real-time clock (the
 arm moves at wall-clock pace in front of the operator) and renders at the size collection stores
-(``app.control.collection.runs.render_size_px``); its camera is read through a
+(``app.workflows.dataset_runs.render_size_px``); its camera is read through a
 :class:`~app.ui.frame_relay.FrameRelay`, so no control loop renders. The real cell connects arm, gripper
 and camera separately (``connect_device``): a device that does not answer becomes an ``Offline*``
 stand-in whose every use raises HardwareError with the connect error, so the rest of the cell stays
@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 
 from app.cell_factory import MonotonicClock, connect_device, device_address, open_cell
-from app.control.collection.runs import render_size_px
 from app.errors import AppError, HardwareError
 from app.hw.contracts import ArmState, Cell, Frame, GripperState
 from app.ui.frame_relay import FrameRelay
 from app.ui.gate import HaltableArm
+from app.workflows.dataset_runs import render_size_px
 
 log = logging.getLogger(__name__)
 

@@ -20,13 +20,13 @@ import numpy as np
 from app.control.motion.cartesian import CartesianMotion, MoveResult
 from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS
 from app.control.motion.safety import SafeArm, SafetyFilter
-from app.control.p0_store import DEFAULT_DATA_ROOT
 from app.errors import HardwareError, SafetyError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
 from app.hw.contracts import GripperState
 from app.ui.cellbuild import DEVICES, DeviceLink, SessionCell, build_session_cell
 from app.ui.jobs import JobBoard
 from app.ui.monitor import CellMonitor, CellSnapshot
+from app.workflows.p0_store import DEFAULT_DATA_ROOT
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from app.control.p0_store import load_p0
+from app.workflows.p0_store import load_p0
 
 log = logging.getLogger(__name__)
 

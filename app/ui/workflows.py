@@ -18,21 +18,13 @@ import numpy as np
 
 from app.config.schema import train_config_for
 from app.control.collection.collect import CollectResult, collect
-from app.control.collection.runs import open_writer, read_run_meta, resume_writer
 from app.control.collection.trajectories import family_config
-from app.control.p0_store import (
-    P0,
-    check_reachable,
-    load_p0,
-    make_p0,
-    p0_path,
-    p0_pose_from_object,
-    read_p0_file,
-    save_p0,
-)
+from app.control.p0 import P0, check_reachable, make_p0, p0_pose_from_object
 from app.dataset import CheckReport, check_dataset, load_for_training
 from app.dataset.format import read_meta
 from app.errors import AppError, ConfigError, DatasetError
+from app.workflows.dataset_runs import open_writer, read_run_meta, resume_writer
+from app.workflows.p0_store import load_p0, p0_path, read_p0_file, save_p0
 
 log = logging.getLogger(__name__)
 

@@ -10,7 +10,6 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Label, ProgressBar, Select, Static
 
-from app.control.collection.runs import read_run_meta
 from app.control.collection.trajectories import FAMILIES, family_config
 from app.ui import forms, workflows
 from app.ui.messages import JobEnded
@@ -18,6 +17,7 @@ from app.ui.screens.base import Pane
 from app.ui.widgets.camera_view import CameraView
 from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import PathPlot
+from app.workflows.dataset_runs import read_run_meta
 
 DATASET_LIST_EVERY_S = 2.0
 
