@@ -2,7 +2,8 @@
 
 The driver streams servoL in a child process (a hang there must not hang the test run); the test injects a
 fault and checks that the driver stopped and raised a HardwareError with the reason within a few cycles
-(the stall case: just past its stale-state limit), and that reconnect() recovers once the fault is cleared.
+(the stall case: just past its stale-state limit), that it latched a Fault of the right kind, and that
+reconnect() recovers once the fault is cleared.
 The bound is in servo cycles (25, i.e. 50 ms at 500 Hz, for what the state shows at once; the stale limit for
 a stalled stream), so a loaded machine does not make it flaky; the latency in milliseconds is printed by
 bench/bench_ur_servo.py --faults.
@@ -16,6 +17,7 @@ import pytest
 from ur_fixtures import DriverChild, dashboard_command, start_emulator, wait_gone
 
 from app.hw.ur5e import STALE_AFTER_CYCLES
+from app.hw.ur_faults import FaultKind
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -61,8 +63,11 @@ def _inject_while_streaming(driver: DriverChild, inject, stale_after_cycles: int
     result = driver.servo_result()
     assert result[0] == "raised", f"the driver kept streaming through the fault: {result}"
     _, raised_at, message, cycle_starts, stop_s = result
+    latched = driver.call("state")  # the driver's latched Fault (kind and message) until reconnect()
+    assert latched[0] == "ok", latched
     return {
         "message": message,
+        "fault": latched[1]["fault"],
         "cycles_since_request": sum(1 for t in cycle_starts if t > requested),
         "cycles_after": sum(1 for t in cycle_starts if t > acknowledged),
         "latency_ms": (raised_at - acknowledged) * 1000,
@@ -79,6 +84,8 @@ def _recover(driver: DriverChild) -> None:
 def test_protective_stop_mid_servo_stops_and_raises(emulator, driver):
     outcome = _inject_while_streaming(driver, emulator.protective_stop)
     assert "PROTECTIVE_STOP" in outcome["message"] and emulator.host in outcome["message"], outcome
+    assert outcome["fault"].kind is FaultKind.PROTECTIVE_STOP, outcome
+    assert outcome["fault"].message in outcome["message"], outcome
     assert outcome["cycles_after"] <= PROMPT_CYCLES, outcome
     assert outcome["stop_s"] < 1.0, outcome  # stop() did not wait on a controller that takes no commands
     state = emulator.state()
@@ -92,14 +99,29 @@ def test_protective_stop_mid_servo_stops_and_raises(emulator, driver):
 def test_program_stopped_mid_servo_stops_and_raises(emulator, driver):
     outcome = _inject_while_streaming(driver, emulator.stop_program)
     assert "control program is no longer running" in outcome["message"], outcome
+    assert outcome["fault"].kind is FaultKind.PROGRAM_STOPPED, outcome
     assert outcome["cycles_after"] <= PROMPT_CYCLES, outcome
     assert emulator.state()["runtime_state"] == 1
+    _recover(driver)
+
+
+def test_emergency_stop_mid_servo_stops_and_raises(emulator, driver):
+    outcome = _inject_while_streaming(driver, emulator.emergency_stop)
+    assert "EMERGENCY_STOP" in outcome["message"] and emulator.host in outcome["message"], outcome
+    assert "clear the stop on the pendant" in outcome["message"], outcome
+    assert outcome["fault"].kind is FaultKind.EMERGENCY_STOP, outcome
+    assert outcome["cycles_after"] <= PROMPT_CYCLES, outcome
+    assert outcome["stop_s"] < 1.0, outcome
+    emulator.emergency_stop(False)  # released; the e-stop powered the arm off: power on, release the brakes
+    assert dashboard_command(emulator.host, "power on") == "Powering on"
+    assert dashboard_command(emulator.host, "brake release") == "Brake releasing"
     _recover(driver)
 
 
 def test_stalled_state_stream_is_detected(emulator, driver):
     outcome = _inject_while_streaming(driver, lambda: emulator.freeze(1500), STALE_AFTER_CYCLES)
     assert "no new robot state" in outcome["message"], outcome
+    assert outcome["fault"].kind is FaultKind.STALE_STATE, outcome
     assert outcome["cycles_since_request"] >= STALE_AFTER_CYCLES - 5, outcome  # not before the stall
     assert outcome["cycles_after"] <= STALE_AFTER_CYCLES + 10, outcome
     time.sleep(1.6)  # let the stream come back, then recover
@@ -110,6 +132,7 @@ def test_killed_controller_raises_and_reconnect_recovers(emulator, driver):
     old_pid = emulator.pid
     outcome = _inject_while_streaming(driver, emulator.kill)
     assert "connection was lost" in outcome["message"] and emulator.host in outcome["message"], outcome
+    assert outcome["fault"].kind is FaultKind.CONNECTION_LOST, outcome
     assert outcome["cycles_after"] <= PROMPT_CYCLES, outcome
     assert outcome["stop_s"] < 1.0, outcome
     assert wait_gone(old_pid)

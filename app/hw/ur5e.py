@@ -5,7 +5,8 @@
 - ``servo_tcp`` streams ``servoL`` with the profile's lookahead and gain inside ``initPeriod``/``waitPeriod``.
 - Every cycle the driver checks the link and the robot: a lost connection, a state that stops advancing
   (ur_rtde keeps returning the last values), a protective or emergency stop, or a stopped program ends
-  motion and raises ``HardwareError`` with the reason. The fault is latched until ``reconnect()``.
+  motion and raises ``HardwareError`` with the reason. The fault (a ``ur_faults.Fault``: kind and message) is
+  latched until ``reconnect()``; the advice in the error is chosen by its kind.
 - Blocking ur_rtde calls that could wait on a dead controller (ur_rtde then blocks for minutes) are only made
   while the link is fresh, and always with a bounded wait.
 """
@@ -26,6 +27,7 @@ from app.errors import HardwareError
 from app.geometry import rotation_angle_between, rotvec_to_matrix
 from app.hw import ur5e_probe as probe
 from app.hw.contracts import ArmState
+from app.hw.ur_faults import Fault, FaultKind, safety_fault_kind
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +65,7 @@ class UR5eArm:
         self._reset_watch()
 
     def _reset_watch(self) -> None:
-        self._fault: str | None = None
+        self._fault: Fault | None = None
         self._cycle_start = None
         self._streaming = False
         self._last_timestamp: float | None = None
@@ -71,8 +73,8 @@ class UR5eArm:
 
     # ----- connection ----------------------------------------------------------------------------------
     @property
-    def fault(self) -> str | None:
-        """The latched reason motion stopped (cleared by ``reconnect()``), or None."""
+    def fault(self) -> Fault | None:
+        """The latched reason motion stopped (cleared by ``reconnect()``), or None; str() is its message."""
         return self._fault
 
     @property
@@ -102,7 +104,7 @@ class UR5eArm:
         self._last_timestamp = self._receive.getTimestamp()
         if not self._control.setTcp(self._tcp_offset):
             self._check()
-            self._fault = "the controller refused setTcp"
+            self._fault = Fault(FaultKind.REFUSED, "the controller refused setTcp")
             self._raise_fault()
         log.info("connected to the UR5e at %s (TCP offset %s m)", self.host, self._tcp_offset[:3])
 
@@ -167,7 +169,7 @@ class UR5eArm:
                 pose, 0.0, 0.0, self.period_s, self._arm_cfg.servo_lookahead_s, self._arm_cfg.servo_gain
             )
         except RuntimeError as exc:  # a failed write: ur_rtde tried to reconnect and gave up
-            self._latch(f"the RTDE connection was lost (ur_rtde tried to reconnect: {exc})")
+            self._latch(_connection_lost(exc))
         if not ok:  # ur_rtde refuses at once in a safety stop or without a running program
             self._latch(self._reason_for_refusal("servoL"))
 
@@ -188,7 +190,7 @@ class UR5eArm:
         if not self._commandable():
             log.info(
                 "stop: the controller is not taking commands (%s); it has stopped the arm itself",
-                self._fault or "program or safety state",
+                self._fault.message if self._fault else "program or safety state",
             )
             return
         c = self._control
@@ -241,10 +243,10 @@ class UR5eArm:
         try:
             sent = send(c)
         except RuntimeError as exc:
-            self._latch(f"the RTDE connection was lost (ur_rtde tried to reconnect: {exc})")
+            self._latch(_connection_lost(exc))
         if not sent:
             fault = self._reason_for_refusal(name)
-            if "refused" not in fault:
+            if fault.kind is not FaultKind.REFUSED:
                 self._latch(fault)
             raise HardwareError(f"UR5e at {self.host} refused {name}: check the target is reachable")
         deadline = time.monotonic() + 2.0 * expected_s + 1.0
@@ -297,31 +299,39 @@ class UR5eArm:
             and probe.safety_status_name(r.getSafetyStatusBits()) in probe.MOTION_SAFETY_STATES
         )
 
-    def _diagnose(self, count_cycle: bool) -> str | None:
+    def _diagnose(self, count_cycle: bool) -> Fault | None:
         r, c = self._receive, self._control
         if not r.isConnected() or not c.isConnected():
-            return "the RTDE connection was lost (the controller closed it or is gone)"
+            return Fault(
+                FaultKind.CONNECTION_LOST,
+                "the RTDE connection was lost (the controller closed it or is gone)",
+            )
         if count_cycle:
             timestamp = r.getTimestamp()
             self._stale_cycles = self._stale_cycles + 1 if timestamp == self._last_timestamp else 0
             self._last_timestamp = timestamp
             if self._stale_cycles > self.stale_after_cycles:
-                return (
+                return Fault(
+                    FaultKind.STALE_STATE,
                     f"no new robot state for {self._stale_cycles} cycles (controller time stuck at "
-                    f"{timestamp:.3f} s): the link or the controller stalled"
+                    f"{timestamp:.3f} s): the link or the controller stalled",
                 )
         safety = probe.safety_status_name(r.getSafetyStatusBits())
         if safety not in probe.MOTION_SAFETY_STATES:
-            return f"the robot is in {safety}"
+            return Fault(safety_fault_kind(safety), f"the robot is in {safety}")
         runtime = r.getRuntimeState()
         if runtime != probe.RUNTIME_PLAYING:
-            return (
+            return Fault(
+                FaultKind.PROGRAM_STOPPED,
                 f"the control program is no longer running (runtime state "
-                f"{probe.RUNTIME_STATE_NAMES.get(runtime, runtime)})"
+                f"{probe.RUNTIME_STATE_NAMES.get(runtime, runtime)})",
             )
         mode = r.getRobotMode()
         if mode != probe.ROBOT_RUNNING:
-            return f"the robot left RUNNING mode ({probe.ROBOT_MODE_NAMES.get(mode, mode)})"
+            return Fault(
+                FaultKind.NOT_RUNNING,
+                f"the robot left RUNNING mode ({probe.ROBOT_MODE_NAMES.get(mode, mode)})",
+            )
         return None
 
     def _check(self, count_cycle: bool = False) -> None:
@@ -332,32 +342,28 @@ class UR5eArm:
         if fault is not None:
             self._latch(fault)
 
-    def _reason_for_refusal(self, command: str) -> str:
+    def _reason_for_refusal(self, command: str) -> Fault:
         """Why a command was refused: the control interface can see a stop a cycle or two before the receive
         interface does, so give the state stream a moment to show it."""
         deadline = time.monotonic() + REFUSAL_DIAGNOSIS_S
         while True:
             fault = self._diagnose(count_cycle=False)
             if fault is not None or time.monotonic() > deadline:
-                return fault or f"the controller refused {command} (the robot state shows no reason)"
+                return fault or Fault(
+                    FaultKind.REFUSED, f"the controller refused {command} (the robot state shows no reason)"
+                )
             time.sleep(0.001)
 
-    def _latch(self, fault: str) -> None:
+    def _latch(self, fault: Fault) -> None:
         self._fault = fault
-        log.error("UR5e at %s: %s", self.host, fault)
+        log.error("UR5e at %s: %s", self.host, fault.message)
         self.stop()
         self._raise_fault()
 
     def _raise_fault(self) -> None:
-        advice = {
-            "RTDE": "check the robot and the cable, then reconnect()",
-            "state": "check the network and the controller, then reconnect()",
-            "STOP": "inspect the cell and clear the stop on the pendant, then reconnect()",
-            "program": "see the pendant's log for why it stopped; reconnect() uploads the program again",
-        }
-        hint = next((h for key, h in advice.items() if key in self._fault), "then reconnect()")
+        hint = self._fault.advice
         raise HardwareError(
-            f"UR5e at {self.host}: {self._fault}; motion stopped. {hint[0].upper()}{hint[1:]}"
+            f"UR5e at {self.host}: {self._fault.message}; motion stopped. {hint[0].upper()}{hint[1:]}"
         )
 
     def _bounded(self, call: Callable[[], Any], name: str, timeout_s: float = COMMAND_TIMEOUT_S) -> Any:
@@ -374,10 +380,18 @@ class UR5eArm:
         worker.start()
         worker.join(timeout_s)
         if worker.is_alive():
-            self._fault = self._fault or f"the controller did not answer {name} within {timeout_s:.1f} s"
-            log.error("UR5e at %s: %s", self.host, self._fault)
+            self._fault = self._fault or Fault(
+                FaultKind.TIMEOUT, f"the controller did not answer {name} within {timeout_s:.1f} s"
+            )
+            log.error("UR5e at %s: %s", self.host, self._fault.message)
             return False
         return result[0] if result else False
+
+
+def _connection_lost(exc: RuntimeError) -> Fault:
+    return Fault(
+        FaultKind.CONNECTION_LOST, f"the RTDE connection was lost (ur_rtde tried to reconnect: {exc})"
+    )
 
 
 def _disconnect_if_shared(interface: Any) -> None:
