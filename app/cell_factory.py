@@ -72,7 +72,13 @@ def open_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> Ope
 
         twin = build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
         return OpenedCell(
-            arm=twin.arm, gripper=twin.gripper, camera=twin.camera, clock=twin.clock, kind="sim", twin=twin
+            arm=twin.arm,
+            gripper=twin.gripper,
+            camera=twin.camera,
+            clock=twin.clock,
+            kind="sim",
+            truth=twin,
+            twin=twin,
         )
     opened: dict[str, Any] = {}
     try:

@@ -25,10 +25,10 @@ from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.models import load_stage_model
 from app.control.grasping.scene import TwinScene
 from app.control.trials.runner import TrialRunner
-from app.demo_plots import plot_convergence, stage_offsets_mm
 from app.geometry import pose_to_matrix, yaw_of
 from app.learn.store import ModelStore
 from app.workflows.dataset_runs import render_size_px
+from app.workflows.demo_plots import plot_convergence, stage_offsets_mm
 
 
 def run_grid(args: argparse.Namespace) -> list[dict]:
@@ -56,7 +56,7 @@ def run_grid(args: argparse.Namespace) -> list[dict]:
                 runner.history.reset_excursion()
                 truth = scene.true_p0(cell.object_pose_in_base())
                 result = CoarseToFine(
-                    cell, profile, p0, coarse, refine, history=runner.history, fusion=args.fusion, twin=cell
+                    cell, profile, p0, coarse, refine, history=runner.history, fusion=args.fusion
                 ).run()
                 records.append(
                     {

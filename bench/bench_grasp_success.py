@@ -21,9 +21,9 @@ from pathlib import Path
 
 from common import PAPER_SUCCESS, bench_profile, machine_line, twin_p0
 
-from app.control.trials.log import summarise
 from app.control.trials.runner import TrialOptions
-from app.demo import run_trials
+from app.workflows.paths import Paths
+from app.workflows.trials import StageFamilies, run_trials
 
 VARIANTS = {  # name -> (fusion, refine)
     "single-frame, coarse+refine": (False, True),
@@ -44,13 +44,15 @@ def batch(
     rot: bool = False,
 ) -> dict:
     profile = bench_profile(obj, with_yaw=rot)
-    p0 = twin_p0(profile, obj)
+    data_root = Path(tempfile.mkdtemp(prefix="bench-p0-"))
+    twin_p0(profile, obj, data_root)
     tag = f"{obj}-yaw{yaw:g}-{'fused' if fusion else 'single'}-{'refine' if refine else 'coarse'}"
     tag += "-rot" if rot else ""
     options = TrialOptions(n=n, seed=seed, yaw_range_deg=yaw, fusion=fusion, refine=refine)
     t0 = time.monotonic()
-    records = run_trials(profile, p0, Path(models), logs / f"{tag}.jsonl", options)
-    s = summarise(records)
+    paths = Paths(data_root, Path(models), logs)
+    families = StageFamilies.of(profile.controller)
+    s = run_trials(profile, paths, obj, options, families=families, log_path=logs / f"{tag}.jsonl").summary
     s["wall_s"] = round(time.monotonic() - t0, 1)
     s["tag"] = tag
     print(f"{tag}: {s['successes']}/{s['trials']} in {s['wall_s']} s; failures {s['failures']}", flush=True)

@@ -2,7 +2,7 @@
 
 The benchmarks use the models of a model store (default ``models/``, the shipped ones, trained by
 ``python -m app demo --install-models``) and the profile they were trained under: ``sim`` with
-``app.demo.DEMO_SETTINGS``. P0 is taught from the twin's object into a scratch data root: the same
+``app.workflows.demo.DEMO_SETTINGS``. P0 is taught from the twin's object into a scratch data root: the same
 pose the demo taught (it depends on the profile only).
 """
 
@@ -18,7 +18,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.config import load_profile
-from app.demo import PRESETS, demo_profile, ensure_twin_p0
+from app.workflows.demo import PRESETS, demo_profile
+from app.workflows.paths import Paths
+from app.workflows.teach import ensure_p0
 
 PAPER_SUCCESS = {  # Table (real robot), success rate %: object -> (no rotation, +-30 deg yaw)
     "cube": (66.6, 36.4),
@@ -32,9 +34,10 @@ def bench_profile(object_name: str = "cube", profile_name: str = "sim", with_yaw
     return demo_profile(load_profile(profile_name), PRESETS["default"], object_name, with_yaw=with_yaw)
 
 
-def twin_p0(profile: Any, object_name: str) -> Any:
-    root = Path(tempfile.mkdtemp(prefix="bench-p0-"))
-    return ensure_twin_p0(profile, root, object_name)
+def twin_p0(profile: Any, object_name: str, data_root: Path | None = None) -> Any:
+    """The object's P0 taught from the twin's object into ``data_root`` (default: a scratch folder)."""
+    root = data_root or Path(tempfile.mkdtemp(prefix="bench-p0-"))
+    return ensure_p0(profile, Paths(data_root=root), object_name)
 
 
 def machine_line() -> str:

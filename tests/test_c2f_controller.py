@@ -188,9 +188,9 @@ class StaleCamera:
 def test_stale_frames_pause_the_servo_then_stop_the_trial(twin, profile, p0):
     start_above(twin, profile, p0)
     camera = StaleCamera(twin.camera, good=twin.camera.latest().seq + 5)
-    cell = Cell(arm=twin.arm, gripper=twin.gripper, camera=camera, clock=twin.clock, kind="sim")
+    cell = Cell(arm=twin.arm, gripper=twin.gripper, camera=camera, clock=twin.clock, kind="sim", truth=twin)
     oracle = Oracle(twin, TwinScene.of(twin, p0, profile))
-    result = CoarseToFine(cell, profile, p0, stage_model("cone", oracle), None, twin=twin).run()
+    result = CoarseToFine(cell, profile, p0, stage_model("cone", oracle), None).run()
     assert result.failure_kind == "stale_frames"
     assert "camera frame is" in result.failure_reason and "stale_timeout_s" in result.failure_reason
     assert np.linalg.norm(twin.arm.read_state().tcp_speed_in_base[:3]) < 1e-3

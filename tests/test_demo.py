@@ -16,9 +16,11 @@ import pytest
 from app.cli import main
 from app.config import load_profile
 from app.config.schema import train_config_for
-from app.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile, ensure_twin_p0
-from app.demo_plots import convergence_stats, min_enclosing_ball
 from app.errors import ConfigError
+from app.workflows.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile
+from app.workflows.demo_plots import convergence_stats, min_enclosing_ball
+from app.workflows.paths import Paths
+from app.workflows.teach import ensure_p0
 
 
 def cli(argv: list[str]) -> tuple[int, str]:
@@ -127,12 +129,13 @@ def test_the_demo_refuses_a_real_cell_profile():
 
 def test_a_missing_p0_on_the_twin_is_taught_from_the_object(tmp_path):
     profile = demo_profile(load_profile("sim"), PRESETS["tiny"])
-    p0 = ensure_twin_p0(profile, tmp_path, "cube")
+    p0 = ensure_p0(profile, Paths(data_root=tmp_path), "cube")
     assert p0.method == "from-object" and (tmp_path / "objects" / "cube" / "p0.json").is_file()
     obj = np.array(p0.extra["object_pose_in_base"])
     assert np.allclose(p0.pose[:2], obj[:2], atol=1e-6)
     assert p0.pose[2] == pytest.approx(obj[2] + profile.teach.pregrasp_height_m, abs=1e-6)
-    assert ensure_twin_p0(profile, tmp_path, "cube").taught_at == p0.taught_at  # kept, not taught again
+    again = ensure_p0(profile, Paths(data_root=tmp_path), "cube")
+    assert again.taught_at == p0.taught_at  # kept, not taught again
 
 
 def test_enclosing_circle_and_sphere_are_the_smallest():

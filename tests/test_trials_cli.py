@@ -147,16 +147,12 @@ def test_json_summary_agrees_with_the_log(setup):
 def test_a_command_for_another_twin_object_shows_that_object():
     """``trials --object prism`` on a profile whose twin shows the cube must run the prism (not the
     prism's models against the cube); the real cell's scene is left as it is."""
-    import argparse
-
     from app.cell_factory import profile_for_object
-    from app.cli.trials_cmd import _profile
     from app.config import load_profile
     from app.errors import ConfigError
 
-    args = argparse.Namespace(profile="sim", object="prism", coarse_family=None, refine_family="planar-rot")
-    profile = _profile(args)
-    assert profile.scene.object == "prism" and profile.controller.refine_family == "planar-rot"
+    profile = profile_for_object(load_profile("sim"), "prism")  # what every workflow applies first
+    assert profile.scene.object == "prism"
     real = load_profile("real")
     assert profile_for_object(real, "prism") is real
     with pytest.raises(ConfigError, match="the twin has no object 'mug': it can show cube, cylinder"):

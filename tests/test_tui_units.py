@@ -90,7 +90,7 @@ def test_stop_latch_drops_setpoints_after_a_halt(sim_profile):
     stop = threading.Event()
     sc = build_session_cell(realtime_profile(sim_profile), stop)
     try:
-        gate, arm = sc.gate, sc.twin.arm
+        gate, arm = sc.gate, sc.cell.truth.arm
         pose = np.array(gate.read_state().tcp_pose_in_base)
         gate.servo_tcp(pose)
         assert gate.commands_sent == 1
@@ -114,10 +114,10 @@ def test_a_twin_job_for_another_object_than_the_twin_shows_is_refused():
     from types import SimpleNamespace
 
     from app.errors import ConfigError
-    from app.ui.workflows import require_twin_object
+    from app.workflows.cells import require_shown_object
 
-    twin_session = SimpleNamespace(twin=SimpleNamespace(object_name="cube"))
-    require_twin_object(twin_session, "cube")  # the object it shows: fine
+    twin_cell = SimpleNamespace(truth=SimpleNamespace(object_name="cube"))
+    require_shown_object(twin_cell, "cube")  # the object it shows: fine
     with pytest.raises(ConfigError, match=r"the twin shows the cube, not 'prism'.*tui --object prism"):
-        require_twin_object(twin_session, "prism")
-    require_twin_object(SimpleNamespace(twin=None), "prism")  # the real cell: any object
+        require_shown_object(twin_cell, "prism")
+    require_shown_object(SimpleNamespace(truth=None), "prism")  # the real cell: any object

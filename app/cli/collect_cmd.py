@@ -18,32 +18,18 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
-from app.cell_factory import MonotonicClock, open_cell, profile_for_object  # noqa: F401 (MonotonicClock: re-export)
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.collection.collect import CollectProgress, collect
-from app.control.collection.trajectories import FAMILIES, family_config
+from app.control.collection import FAMILIES, CollectProgress
 from app.errors import ConfigError
-from app.workflows.dataset_runs import (
-    collection_profile,
-    open_writer,
-    read_run_meta,
-    render_size_px,
-    resume_writer,
-)
-from app.workflows.p0_store import DEFAULT_DATA_ROOT, load_p0
+from app.workflows.collect import collect_dataset, resume_settings
+from app.workflows.p0_store import DEFAULT_DATA_ROOT
+from app.workflows.paths import Paths
 
 log = logging.getLogger(__name__)
 
 EXIT_INTERRUPTED = 130
-
-
-def build_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> Any:
-    """The twin (its ``TwinCell``, rendering at ``image_size_px``) or the connected real cell (``kind``)."""
-    cell = open_cell(profile, image_size_px)
-    return cell if cell.twin is None else cell.twin  # the twin helpers (object pose, placing) stay reachable
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -119,69 +105,46 @@ def sigint_sets(event: threading.Event) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-def _run_profile(meta: dict[str, Any]) -> str:
-    """The profile a run was collected with: its file if it is still there, else its name."""
-    path = meta.get("profile_path")
-    return path if path and Path(path).is_file() else meta["profile_name"]
-
-
-def _settings(args: argparse.Namespace) -> dict[str, Any]:
-    """Object, family, profile, samples and seed, from the options or the resumed run's meta."""
-    if args.resume:
-        meta = read_run_meta(args.resume)
-        if args.seed is not None and args.seed != meta["seed"]:
-            raise ConfigError(
-                f"--seed {args.seed} differs from the run's seed {meta['seed']}: omit --seed on resume"
-            )
-        return {
-            "object": args.object or meta["object"],
-            "family": args.family or meta["family"],
-            "profile": args.profile or _run_profile(meta),
-            "samples": args.samples or meta["requested_samples"],
-            "seed": meta["seed"],
-        }
-    missing = [opt for opt, value in (("--object", args.object), ("--family", args.family)) if not value]
-    if missing:
-        raise ConfigError(f"collect needs {' and '.join(missing)} (or --resume DIR to continue a run)")
-    return {"object": args.object, "family": args.family, "profile": args.profile or "sim",
-            "samples": args.samples, "seed": 0 if args.seed is None else args.seed}  # fmt: skip
-
-
 def run(args: argparse.Namespace) -> int:
-    s = _settings(args)
-    profile = collection_profile(profile_for_object(load_profile(s["profile"]), s["object"]))
-    n = s["samples"] or family_config(profile.collect, s["family"]).samples
-    if n < 1:
-        raise ConfigError(f"--samples {n} must be at least 1")
-    p0 = load_p0(args.data_root, s["object"], profile_arg=s["profile"])
     if args.resume:
-        writer = resume_writer(profile, p0, args.resume, s["family"], n)
+        resumed = resume_settings(args.resume)
+        if args.seed is not None and args.seed != resumed.seed:
+            raise ConfigError(
+                f"--seed {args.seed} differs from the run's seed {resumed.seed}: omit --seed on resume"
+            )
+        profile_arg = args.profile or resumed.profile
+        object_name, family = resumed.object_name, resumed.family
     else:
-        writer = open_writer(profile, p0, s["family"], n, s["seed"], args.out, args.data_root, profile.kind)
+        missing = [opt for opt, value in (("--object", args.object), ("--family", args.family)) if not value]
+        if missing:
+            raise ConfigError(f"collect needs {' and '.join(missing)} (or --resume DIR to continue a run)")
+        profile_arg, object_name, family = args.profile or "sim", args.object, args.family
+    if args.samples is not None and args.samples < 1:
+        raise ConfigError(f"--samples {args.samples} must be at least 1")
     stop = threading.Event()
     bar = ProgressBar()
     try:
-        cell = build_cell(profile, render_size_px(profile))
-        try:
-            with sigint_sets(stop):
-                result = collect(cell, profile, p0, s["family"], n, writer, bar, stop)
-        finally:
-            bar.done()
-            cell.close()
+        with sigint_sets(stop):
+            outcome = collect_dataset(
+                load_profile(profile_arg), Paths(data_root=Path(args.data_root)), object_name, family,
+                samples=args.samples, seed=0 if args.seed is None else args.seed, out=args.out,
+                resume_dir=args.resume, cancel=stop, progress=bar, profile_arg=profile_arg,
+            )  # fmt: skip
     finally:
-        writer.close(end=writer.count >= n)
+        bar.done()
+    result, folder, n = outcome.result, outcome.dir, outcome.target
     summary = {
         "ok": result.complete,
         "samples": result.samples,
-        "dir": str(writer.dir),
+        "dir": str(folder),
         "seconds": round(result.seconds, 3),
         "rate": round(result.rate_sps, 2),
         **{k: v for k, v in result.summary().items() if k not in ("samples", "seconds", "rate_sps")},
     }
     if not result.complete:
-        summary["resume"] = f"python -m app collect --resume {writer.dir}"
+        summary["resume"] = f"python -m app collect --resume {folder}"
     human = (
-        f"{result.samples}/{n} samples in {writer.dir} ({result.added} new in {result.seconds:.1f} s, "
+        f"{result.samples}/{n} samples in {folder} ({result.added} new in {result.seconds:.1f} s, "
         f"{result.rate_sps:.1f}/s)" + ("" if result.complete else f"; continue with: {summary['resume']}")
     )
     code = emit(args, summary, human)

@@ -104,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
     import threading
 
-    from app.demo import PRESETS, demo_profile, run_demo
     from app.errors import ConfigError
+    from app.workflows.demo import PRESETS, demo_profile, run_demo
 
     name = args.preset or ("quick" if args.quick else "default")
     if name not in PRESETS:

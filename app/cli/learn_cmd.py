@@ -15,12 +15,14 @@ stderr (logging); with --json the result is one JSON object, the last line on st
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 from typing import Any
 
 from app.cli.output import add_common, emit
 from app.errors import ConfigError
+from app.workflows.evaluate import evaluate, model_dir_of, store_table
+from app.workflows.paths import Paths
+from app.workflows.train import train
 
 # flag -> TrainConfig field
 _OVERRIDES = {
@@ -81,52 +83,18 @@ def _add_model_location(parser: argparse.ArgumentParser, out_flag: bool) -> None
     parser.add_argument("--models-root", default="models", help="model store root (default: models)")
 
 
-def _train_config(profile: Any, args: argparse.Namespace, family: str | None) -> Any:
-    """The profile's [train] with its [family_train.<family>] keys, then the flags, on top."""
-    from app.config.schema import train_config_for
+def _train(args: argparse.Namespace) -> int:
+    from app.config.loader import load_profile
 
-    cfg = train_config_for(profile, family)
+    profile = load_profile(args.profile)
     overrides = {
         field: getattr(args, flag) for flag, field in _OVERRIDES.items() if getattr(args, flag) is not None
     }
-    return dataclasses.replace(cfg, **overrides)
-
-
-def _model_dir(args: argparse.Namespace, metas: list[dict[str, Any]]) -> tuple[Path, dict[str, Any]]:
-    if args.out and (args.object or args.family):
-        raise ConfigError("give either --out MODEL_DIR or --object NAME --family F, not both")
-    if args.out:
-        return Path(args.out), {k: v for k, v in (("object", args.object), ("family", args.family)) if v}
-    names = {}
-    for key in ("object", "family"):
-        given = getattr(args, key)
-        found = {m.get(key) for m in metas}
-        if given is None and len(found) != 1:
-            raise ConfigError(
-                f"the datasets disagree on their {key} ({', '.join(sorted(map(str, found)))}); "
-                f"name the model with --object NAME --family F or --out MODEL_DIR"
-            )
-        names[key] = given if given is not None else found.pop()
-    return Path(args.models_root) / names["object"] / names["family"], names
-
-
-def _train(args: argparse.Namespace) -> int:
-    from app.config.loader import load_profile
-    from app.dataset import load_for_training
-    from app.learn.model import parse_arch
-    from app.learn.train import train_model
-    from app.learn.trainstate import common_meta
-
-    profile = load_profile(args.profile)
-    cfg = _train_config(profile, args, args.family)
-    # a typo fails now, not after loading the data
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
-    data = load_for_training(args.dataset)
-    folder, names = _model_dir(args, data.metas)
-    family = names.get("family") or common_meta(data.metas, "family")  # --out: from the datasets
-    cfg = _train_config(profile, args, family)
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
-    result = train_model(data, cfg, folder, resume=args.resume, metadata=names)
+    outcome = train(
+        profile, Paths(models_root=Path(args.models_root)), args.dataset, object_name=args.object,
+        family=args.family, out=args.out, overrides=overrides, resume=args.resume,
+    )  # fmt: skip
+    result, folder = outcome.result, outcome.model_dir
     summary = {"ok": True, **result.summary()}
     m = result.val_metrics
     human = (
@@ -164,24 +132,16 @@ def _metrics_text(m: dict[str, Any], what: str) -> str:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from app.learn.evaluate import evaluate_dirs, format_table, record_evaluation, results_table
+    from app.learn.evaluate import format_table
 
+    paths = Paths(models_root=Path(args.models_root))
     if args.table:
-        table = results_table(args.models_root)
+        table = store_table(paths)
         return emit(args, {"ok": True, **table}, format_table(table))
     if not args.dataset:
         raise ConfigError("eval needs --dataset DIR [DIR ...] (or --table for the model store's table)")
-    if args.model and (args.object or args.family):
-        raise ConfigError("give either --model MODEL_DIR or --object NAME --family F, not both")
-    if args.model:
-        model_dir = Path(args.model)
-    elif args.object and args.family:
-        model_dir = Path(args.models_root) / args.object / args.family
-    else:
-        raise ConfigError("eval needs --model MODEL_DIR (or --object NAME --family F)")
-    report = evaluate_dirs(model_dir, args.dataset)
-    if args.record:
-        record_evaluation(model_dir, report)
+    model_dir = model_dir_of(paths, args.model, args.object, args.family)
+    report = evaluate(model_dir, args.dataset, record=args.record)
     human = f"model {model_dir} on {', '.join(args.dataset)}\n" + _metrics_text(report, "evaluation")
     if report["includes_training_data"]:
         human += "\nnote: this is the model's training data; evaluate on a held-out run for honest numbers"

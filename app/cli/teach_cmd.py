@@ -9,15 +9,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
-from app.cell_factory import profile_for_object
-from app.cli.collect_cmd import build_cell
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.p0 import check_reachable, make_p0, p0_pose_from_object
-from app.errors import ConfigError
-from app.workflows.p0_store import DEFAULT_DATA_ROOT, list_p0_versions, p0_path, save_p0
+from app.workflows.p0_store import DEFAULT_DATA_ROOT
+from app.workflows.paths import Paths
+from app.workflows.teach import teach
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,35 +36,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    profile = profile_for_object(load_profile(args.profile), args.object)  # the twin shows that object
-    if args.from_object and profile.kind != "sim":
-        raise ConfigError(
-            '--from-object needs the twin (a profile with kind = "sim"): on the real cell jog or free-drive '
-            "the arm to the pre-grasp pose and run teach without --from-object"
-        )
-    cell = build_cell(profile)
-    try:
-        state = cell.arm.read_state()
-        extra = {}
-        if args.from_object:
-            object_pose = cell.object_pose_in_base()
-            pose, extra = p0_pose_from_object(object_pose, state.tcp_pose_in_base, profile.teach)
-            check_reachable(pose, state.joints_rad, profile.arm.tcp_offset_m)
-        else:
-            pose = np.asarray(state.tcp_pose_in_base, dtype=float)
-    finally:
-        cell.close()
-    grasp_depth = profile.teach.grasp_depth_m if args.grasp_depth_m is None else args.grasp_depth_m
-    opening = profile.gripper.open_width_mm if args.open_mm is None else args.open_mm
-    p0 = make_p0(
-        args.object, pose, grasp_depth, opening,
-        method="from-object" if args.from_object else "current-pose",
-        profile_name=profile.name, profile_hash=profile.source_hash,
-        joints_rad=np.asarray(state.joints_rad).tolist(), extra=extra,
+    profile = load_profile(args.profile)
+    done = teach(
+        profile, Paths(data_root=Path(args.data_root)), args.object, from_object=args.from_object,
+        grasp_depth_m=args.grasp_depth_m, open_mm=args.open_mm,
     )  # fmt: skip
-    existed = p0_path(args.data_root, args.object).exists()
-    path = save_p0(args.data_root, p0)
-    previous = list_p0_versions(args.data_root, args.object)[-1] if existed else None
+    p0, path, previous = done.p0, done.path, done.previous
     result = {
         "ok": True,
         "object": p0.object_name,

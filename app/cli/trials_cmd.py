@@ -12,23 +12,20 @@ after coarse and after refine) is one JSON object on stdout. Ctrl-C stops after 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import threading
 from pathlib import Path
 from typing import Any
 
-from app.cell_factory import profile_for_object
-from app.cli.collect_cmd import EXIT_INTERRUPTED, build_cell, sigint_sets
+from app.cli.collect_cmd import EXIT_INTERRUPTED, sigint_sets
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.grasping.models import load_stage_model
-from app.control.trials.log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
-from app.control.trials.runner import TrialOptions, TrialProgress, TrialRunner
-from app.demo import ensure_twin_p0
+from app.control.trials import TrialOptions, TrialProgress
+from app.control.trials.log import summary_markdown
 from app.errors import ConfigError
-from app.workflows.dataset_runs import render_size_px
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
+from app.workflows.paths import Paths
+from app.workflows.trials import StageFamilies, run_trials
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -62,17 +59,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _profile(args: argparse.Namespace) -> Any:
-    profile = profile_for_object(load_profile(args.profile), args.object)  # the twin shows that object
-    c = profile.controller
-    changes = {
-        k: v for k, v in (("coarse_family", args.coarse_family), ("refine_family", args.refine_family)) if v
-    }
-    if changes:
-        profile = dataclasses.replace(profile, controller=dataclasses.replace(c, **changes))
-    return profile
-
-
 def _options(args: argparse.Namespace, profile: Any) -> TrialOptions:
     if args.n < 1:
         raise ConfigError(f"--n {args.n} must be at least 1")
@@ -100,54 +86,32 @@ def _progress_line(p: TrialProgress) -> None:
     )  # fmt: skip
 
 
-def summary_paths(log_path: Path, batch_id: str) -> tuple[Path, Path]:
-    stem = log_path.name.removesuffix(".jsonl")
-    return (
-        log_path.with_name(f"{stem}-{batch_id}.summary.md"),
-        log_path.with_name(f"{stem}-{batch_id}.summary.csv"),
-    )
-
-
 def run(args: argparse.Namespace) -> int:
-    from app.dataset.format import write_file_atomic
-    from app.learn.store import ModelStore
-
-    profile = _profile(args)
+    profile = load_profile(args.profile)
     options = _options(args, profile)
-    # On the twin a fresh clone has no P0 yet: teach it from the object (the shipped models' P0).
-    p0 = ensure_twin_p0(profile, args.data_root, args.object, profile_arg=args.profile)
-    store = ModelStore(args.models_root)
-    cfg = profile.controller
-    coarse = load_stage_model(store, args.object, cfg.coarse_family, cfg)
-    refine = None if args.no_refine else load_stage_model(store, args.object, cfg.refine_family, cfg)
-    log_path = Path(args.log) if args.log else Path(profile.trials.log_dir) / args.object / "trials.jsonl"
+    c = profile.controller
+    families = StageFamilies(args.coarse_family or c.coarse_family, args.refine_family or c.refine_family)
+    log_path = Path(args.log) if args.log else None
+    paths = Paths.of(profile, args.data_root, args.models_root)
     cancel = threading.Event()
-    with TrialLog(log_path) as trial_log:
-        cell = build_cell(profile, image_size_px=render_size_px(profile))
-        try:
-            runner = TrialRunner(cell, profile, p0, coarse, refine, trial_log, cancel_event=cancel)
-            with sigint_sets(cancel):
-                batch = runner.run(options, _progress_line)
-        finally:
-            cell.close()
-    # the summary is recomputed from the log itself: what --json says is what the file holds
-    records = read_trial_log(log_path, batch_id=options.batch_id)
-    summary = summarise(records)
-    md_path, csv_path = summary_paths(log_path, options.batch_id)
-    title = f"trials {options.batch_id}: {args.object}, profile {profile.name}"
-    write_file_atomic(md_path, summary_markdown(summary, title).encode())
-    write_file_atomic(csv_path, records_csv(records).encode())
+    with sigint_sets(cancel):
+        # on the twin a fresh clone has no P0 yet: the workflow teaches it from the object first
+        outcome = run_trials(
+            profile, paths, args.object, options, families=families, log_path=log_path, cancel=cancel,
+            progress=_progress_line, profile_arg=args.profile,
+        )  # fmt: skip
     result = {
-        "ok": not batch.cancelled,
-        "batch_id": options.batch_id,
-        **summary,
+        "ok": not outcome.cancelled,
+        "batch_id": outcome.batch_id,
+        **outcome.summary,
         "fusion": options.fusion,
         "refine": options.refine,
         "seed": options.seed,
         "yaw_range_deg": options.yaw_range_deg,
-        "log": str(log_path),
-        "summary_md": str(md_path),
-        "summary_csv": str(csv_path),
+        "log": str(outcome.log_path),
+        "summary_md": str(outcome.summary_md),
+        "summary_csv": str(outcome.summary_csv),
     }
-    code = emit(args, result, summary_markdown(summary, title))
-    return EXIT_INTERRUPTED if batch.cancelled else code
+    title = f"trials {outcome.batch_id}: {args.object}, profile {profile.name}"
+    code = emit(args, result, summary_markdown(outcome.summary, title))
+    return EXIT_INTERRUPTED if outcome.cancelled else code

@@ -128,15 +128,36 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
+@runtime_checkable
+class GroundTruth(Protocol):
+    """The twin's ground truth: which object it shows, where it really is, and placing it (trials)."""
+
+    @property
+    def object_name(self) -> str: ...
+
+    def object_pose_in_base(self) -> np.ndarray:
+        """UR pose [x, y, z, rx, ry, rz] of the object centre in the base frame."""
+        ...
+
+    def place_object(self, xy_m: np.ndarray, yaw_rad: float) -> None:
+        """Stand the object upright on the table at ``xy_m`` (base frame), turned by ``yaw_rad``."""
+        ...
+
+
 @dataclass
 class Cell:
-    """The devices of one cell, built from a profile. Close in a fixed order: camera, gripper, arm."""
+    """The devices of one cell, built from a profile. Close in a fixed order: camera, gripper, arm.
+
+    ``truth`` is what only a simulation knows (the twin); None on the real cell, where the operator
+    places the object and nobody knows its exact pose.
+    """
 
     arm: Arm
     gripper: Gripper
     camera: Camera
     clock: Clock
     kind: str  # "sim" or "real"
+    truth: GroundTruth | None = None
 
     def close(self) -> None:
         for device in (self.camera, self.gripper, self.arm):

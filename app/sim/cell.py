@@ -1,7 +1,8 @@
 """Build the twin cell from a profile: ``build_twin_cell(profile) -> TwinCell``.
 
 A ``TwinCell`` holds the devices of the contract (``.arm .gripper .camera .clock``; ``.as_cell()``
-gives the plain ``Cell``) and the twin-only helpers that resets and scene randomisation need.
+gives the plain ``Cell``, with the twin as its ``GroundTruth``) and the twin-only helpers that resets
+and scene randomisation need.
 """
 
 from __future__ import annotations
@@ -38,9 +39,18 @@ class TwinCell:
     profile: Profile
     seed: int
 
+    kind = "sim"
+
+    @property
+    def truth(self) -> TwinCell:
+        """The twin is its own ground truth (``app.hw.contracts.GroundTruth``), as in ``as_cell()``."""
+        return self
+
     def as_cell(self) -> Cell:
         """The contract view; its ``close()`` closes camera, gripper, then the arm (and the clock)."""
-        return Cell(arm=self.arm, gripper=self.gripper, camera=self.camera, clock=self.clock, kind="sim")
+        return Cell(
+            arm=self.arm, gripper=self.gripper, camera=self.camera, clock=self.clock, kind="sim", truth=self
+        )
 
     @property
     def object_name(self) -> str:

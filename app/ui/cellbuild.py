@@ -42,7 +42,6 @@ class DeviceLink:
 class SessionCell:
     cell: Cell  # the contract view; cell.arm is the HaltableArm
     gate: HaltableArm
-    twin: Any = None  # the TwinCell on a sim profile (object pose, teleports), else None
     links: dict[str, DeviceLink] = field(default_factory=dict)
 
     def close(self) -> None:
@@ -71,9 +70,11 @@ def _build_twin(profile: Any, stop_event: threading.Event) -> SessionCell:
     opened = open_cell(realtime_profile(profile), image_size_px=render_size_px(profile))
     gate = HaltableArm(opened.arm, stop_event)
     camera = FrameRelay(opened.camera)  # no control loop renders a twin frame in its own thread
-    cell = Cell(arm=gate, gripper=opened.gripper, camera=camera, clock=opened.clock, kind="sim")
+    cell = Cell(
+        arm=gate, gripper=opened.gripper, camera=camera, clock=opened.clock, kind="sim", truth=opened.truth
+    )
     links = {name: DeviceLink("connected", "twin") for name in DEVICES}
-    return SessionCell(cell, gate, opened.twin, links)
+    return SessionCell(cell, gate, links)
 
 
 def _connect_real(profile: Any, stop_event: threading.Event) -> SessionCell:
@@ -93,7 +94,7 @@ def _connect_real(profile: Any, stop_event: threading.Event) -> SessionCell:
     cell = Cell(
         arm=gate, gripper=devices["gripper"], camera=devices["camera"], clock=MonotonicClock(), kind="real"
     )
-    return SessionCell(cell, gate, None, links)
+    return SessionCell(cell, gate, links)
 
 
 class _Offline:

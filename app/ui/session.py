@@ -22,11 +22,12 @@ from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS
 from app.control.motion.safety import SafeArm, SafetyFilter
 from app.errors import HardwareError, SafetyError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
-from app.hw.contracts import GripperState
+from app.hw.contracts import GripperState, GroundTruth
 from app.ui.cellbuild import DEVICES, DeviceLink, SessionCell, build_session_cell
 from app.ui.jobs import JobBoard
 from app.ui.monitor import CellMonitor, CellSnapshot
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
+from app.workflows.paths import Paths
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +69,7 @@ class Session:
         self.data_root = Path(data_root)
         self.models_root = Path(models_root)
         self.trials_root = Path(profile.trials.log_dir if trials_root is None else trials_root)
+        self.paths = Paths(self.data_root, self.models_root, self.trials_root)
         self.stop_event = threading.Event()
         self.jobs = JobBoard(self.stop_event)
         self.motion_confirmed = False
@@ -110,9 +112,9 @@ class Session:
         return self.cell.arm
 
     @property
-    def twin(self) -> Any:
-        """The TwinCell on a twin profile (object pose, scene helpers), else None."""
-        return None if self._sc is None else self._sc.twin
+    def twin(self) -> GroundTruth | None:
+        """The twin's ground truth (object shown, its pose, placing it); None on the real cell."""
+        return None if self._sc is None else self._sc.cell.truth
 
     def connect(self) -> None:
         """Build the twin or connect the real devices (blocking: run it in a worker), then start reading."""

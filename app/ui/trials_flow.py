@@ -1,18 +1,19 @@
-"""The Trials pane's workflow: a batch of coarse-to-fine trials through ``app.control.trials.runner`` (the
-same runner ``python -m app trials`` drives), with the live stage and prediction in a latest-value slot
-and the table read back from the trial log itself after every trial."""
+"""The Trials pane's job: a batch through :func:`app.workflows.trials.run_trials` (what ``python -m app
+trials`` runs) on the session's cell, with the live stage and prediction in a latest-value slot and the
+table read back from the trial log itself after every trial."""
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app.workflows.p0_store import load_p0
+from app.workflows.trials import StageFamilies, TrialsOutcome
+from app.workflows.trials import run_trials as run_batch
+from app.workflows.trials import trial_log_path as workflow_log_path
 
 log = logging.getLogger(__name__)
 
@@ -30,24 +31,8 @@ class TrialLive:
     predictions: int = 0
 
 
-@dataclass
-class TrialsOutcome:
-    batch_id: str
-    log_path: Path
-    records: list[dict[str, Any]] = field(default_factory=list)
-    summary: dict[str, Any] = field(default_factory=dict)
-    cancelled: bool = False
-
-
 def trial_log_path(session: Any, object_name: str) -> Path:
-    return session.trials_root / object_name / "trials.jsonl"
-
-
-def stage_families(controller_cfg: Any, rotation: bool) -> tuple[str, str]:
-    """(coarse, refine) model families of a batch: the -rot families when the object turns."""
-    if rotation:
-        return "cone-rot", "planar-rot"
-    return str(controller_cfg.coarse_family), str(controller_cfg.refine_family)
+    return workflow_log_path(session.paths, object_name)
 
 
 def planned_models(session: Any, object_name: str, rotation: bool) -> list[str]:
@@ -57,8 +42,8 @@ def planned_models(session: Any, object_name: str, rotation: bool) -> list[str]:
 
     store = ModelStore(session.models_root)
     lines = []
-    for stage, family in zip(("coarse", "refine"), stage_families(session.profile.controller, rotation),
-                             strict=True):  # fmt: skip
+    fam = StageFamilies.of(session.profile.controller, rotation)
+    for stage, family in (("coarse", fam.coarse), ("refine", fam.refine)):
         folder = store.path(object_name, family)
         try:
             meta = read_metadata(folder)
@@ -85,50 +70,32 @@ def run_trials(
     ``rotation``: the object turns within +- ``yaw_range_deg`` and the -rot model families serve
     (cone-rot, planar-rot); without it the profile's families and no yaw.
     """
-    from app.control.grasping.models import load_stage_model
-    from app.control.trials.log import TrialLog, read_trial_log, summarise
-    from app.control.trials.runner import TrialOptions, TrialRunner
-    from app.learn.store import ModelStore
-    from app.ui.workflows import require_twin_object
+    from app.control.trials import TrialOptions, read_trial_log
 
     profile = session.profile
     session.require_motion("trials")
-    require_twin_object(session, object_name)
-    p0 = load_p0(session.data_root, object_name, profile_arg=profile.name)
-    coarse_family, refine_family = stage_families(profile.controller, rotation)
-    cfg = dataclasses.replace(profile.controller, coarse_family=coarse_family, refine_family=refine_family)
-    if not rotation:
-        yaw_range_deg = 0.0
-    store = ModelStore(session.models_root)
-    coarse = load_stage_model(store, object_name, cfg.coarse_family, cfg)
-    refiner = load_stage_model(store, object_name, cfg.refine_family, cfg) if refine else None
     options = TrialOptions(
-        n=int(n), seed=int(seed), yaw_range_deg=float(yaw_range_deg),
-        fusion=cfg.fusion if fusion is None else bool(fusion), refine=refine,
+        n=int(n), seed=int(seed), yaw_range_deg=float(yaw_range_deg) if rotation else 0.0,
+        fusion=profile.controller.fusion if fusion is None else bool(fusion), refine=refine,
     )  # fmt: skip
     path = trial_log_path(session, object_name)
     with session.jobs.run("trials", motion=True) as job:
         job.progress = TrialLive(0, options.n)
         session.clear_path()
         live = _LiveFeed(job, options.n)
-        outcome = TrialsOutcome(options.batch_id, path)
 
         def finished_one(p: Any) -> None:
-            outcome.records = read_trial_log(path, batch_id=options.batch_id)
-            job.history = list(outcome.records)
+            job.history = read_trial_log(path, batch_id=options.batch_id)  # the table reads the log itself
             live.next_trial(p.index + 1)
             session.clear_path()
 
-        with TrialLog(path) as trial_log:
-            runner = TrialRunner(
-                session.cell, profile, p0, coarse, refiner, trial_log, confirm=confirm,
-                cancel_event=session.stop_event, on_stage=live.on_stage, on_prediction=live.on_prediction,
-                twin=session.twin,
-            )  # fmt: skip
-            batch = runner.run(options, finished_one)
-        outcome.records = read_trial_log(path, batch_id=options.batch_id)
-        outcome.summary = summarise(outcome.records)
-        outcome.cancelled = batch.cancelled
+        families = StageFamilies.of(profile.controller, rotation)
+        outcome = run_batch(
+            profile, session.paths, object_name, options, families=families,
+            log_path=path, cell=session.cell, cancel=session.stop_event, progress=finished_one,
+            on_stage=live.on_stage, on_prediction=live.on_prediction, confirm=confirm,
+            profile_arg=profile.name,
+        )  # fmt: skip
         job.history = list(outcome.records)
         job.result = outcome
         return outcome

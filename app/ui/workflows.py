@@ -1,30 +1,26 @@
-"""The long operator workflows behind the Teach, Collect and Train panes, as blocking functions.
-
-Each takes the :class:`~app.ui.session.Session`, runs as one job on its board, and calls the same
-functions the CLI's ``teach``, ``collect``, ``dataset check`` and ``train`` commands call. The TUI runs
-them in thread workers and shows ``job.progress`` / ``job.history`` while they run.
+"""The Teach, Collect and Train panes' jobs: each runs one use case of :mod:`app.workflows` (the same
+functions the CLI calls) on the session's cell, as one job on its board. The TUI runs them in thread
+workers and shows ``job.progress`` / ``job.history`` while they run.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from app.config.schema import train_config_for
-from app.control.collection.collect import CollectResult, collect
-from app.control.collection.trajectories import family_config
-from app.control.p0 import P0, check_reachable, make_p0, p0_pose_from_object
-from app.dataset import CheckReport, check_dataset, load_for_training
+from app.control.p0 import P0
+from app.dataset import CheckReport, check_dataset
 from app.dataset.format import read_meta
-from app.errors import AppError, ConfigError, DatasetError
-from app.workflows.dataset_runs import open_writer, read_run_meta, resume_writer
-from app.workflows.p0_store import load_p0, p0_path, read_p0_file, save_p0
+from app.errors import AppError
+from app.workflows.cells import require_shown_object
+from app.workflows.collect import CollectOutcome, collect_dataset
+from app.workflows.evaluate import store_table
+from app.workflows.p0_store import p0_path, read_p0_file
+from app.workflows.teach import teach
+from app.workflows.train import train
 
 log = logging.getLogger(__name__)
 
@@ -41,13 +37,9 @@ def list_objects(session: Any) -> list[str]:
 
 
 def require_twin_object(session: Any, object_name: str) -> None:
-    """On the twin a job for another object than the one it shows would teach, collect or grasp the
-    wrong thing: refuse it, naming the fix."""
-    if session.twin is not None and object_name != session.twin.object_name:
-        raise ConfigError(
-            f"the twin shows the {session.twin.object_name}, not {object_name!r}: pick "
-            f"{session.twin.object_name!r}, or restart with `python -m app tui --object {object_name}`"
-        )
+    """The twin shows another object than the job names: refused, naming the fix."""
+    if session.connected:
+        require_shown_object(session.cell, object_name)
 
 
 def current_p0(session: Any, object_name: str) -> P0 | None:
@@ -59,27 +51,14 @@ def save_p0_here(
     session: Any, object_name: str, grasp_depth_m: float, open_mm: float, from_object: bool = False
 ) -> tuple[P0, Path]:
     """Teach P0 from the arm's current TCP pose (or, on the twin, above the object's true pose)."""
-    profile = session.profile
-    if from_object and session.twin is None:
-        raise ConfigError("P0 above the object needs the twin: on the real cell jog to the pose and save it")
     require_twin_object(session, object_name)
     with session.jobs.run("teach", motion=False) as job:
-        state = session.cell.arm.read_state()
-        extra: dict[str, Any] = {}
-        pose = np.asarray(state.tcp_pose_in_base, dtype=float)
-        if from_object:
-            object_pose = session.twin.object_pose_in_base()
-            pose, extra = p0_pose_from_object(object_pose, state.tcp_pose_in_base, profile.teach)
-            check_reachable(pose, state.joints_rad, profile.arm.tcp_offset_m)
-        p0 = make_p0(
-            object_name, pose, float(grasp_depth_m), float(open_mm),
-            method="from-object" if from_object else "current-pose",
-            profile_name=profile.name, profile_hash=profile.source_hash,
-            joints_rad=np.asarray(state.joints_rad).tolist(), extra=extra,
+        done = teach(
+            session.profile, session.paths, object_name, cell=session.cell, from_object=from_object,
+            grasp_depth_m=grasp_depth_m, open_mm=open_mm,
         )  # fmt: skip
-        path = save_p0(session.data_root, p0)
-        job.result = (p0, path)
-        return p0, path
+        job.result = (done.p0, done.path)
+        return job.result
 
 
 # --- Doctor -------------------------------------------------------------------------------------------
@@ -156,45 +135,27 @@ def _count_lines(path: Path) -> int:
     return path.read_bytes().count(b"\n")
 
 
-@dataclass(frozen=True)
-class CollectOutcome:
-    result: CollectResult
-    dir: Path
-
-
 def run_collection(
     session: Any, object_name: str, family: str, samples: int | None, seed: int = 0,
     resume_dir: str | os.PathLike | None = None,
 ) -> CollectOutcome:  # fmt: skip
     """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable."""
-    profile = session.profile
     session.require_motion("collection")
-    if resume_dir is not None:
-        meta = read_run_meta(resume_dir)
-        object_name, family = meta["object"], meta["family"]
-        samples = samples or int(meta["requested_samples"])
-    require_twin_object(session, object_name)
-    n = int(samples or family_config(profile.collect, family).samples)
-    if n < 1:
-        raise ConfigError(f"samples {n} must be at least 1")
-    p0 = load_p0(session.data_root, object_name, profile_arg=profile.name)
     with session.jobs.run("collect", motion=True) as job:
-        if resume_dir is not None:
-            writer = resume_writer(profile, p0, resume_dir, family, n)
-        else:
-            writer = open_writer(profile, p0, family, n, seed, None, session.data_root, profile.kind)
         job.progress = None
-        job.history.append(str(writer.dir))
-        session.clear_path()
+
+        def started(folder: Path) -> None:
+            job.history.append(str(folder))
+            session.clear_path()
 
         def progress(p: Any) -> None:
             job.progress = p  # latest value only
 
-        try:
-            result = collect(session.cell, profile, p0, family, n, writer, progress, session.stop_event)
-        finally:
-            writer.close(end=writer.count >= n)
-        job.result = CollectOutcome(result, Path(writer.dir))
+        job.result = collect_dataset(
+            session.profile, session.paths, object_name, family, samples=samples, seed=seed,
+            resume_dir=resume_dir, cell=session.cell, cancel=session.stop_event, progress=progress,
+            profile_arg=session.profile.name, on_writer=started,
+        )  # fmt: skip
         return job.result
 
 
@@ -208,43 +169,22 @@ def check_dataset_job(session: Any, dataset_dir: str | os.PathLike) -> CheckRepo
 # --- Train ----------------------------------------------------------------------------------------------
 
 
-def model_dir_for(models_root: Path, metas: list[dict[str, Any]]) -> tuple[Path, dict[str, str]]:
-    """``MODELS_ROOT/<object>/<family>`` from the datasets' metadata, which must agree (as the CLI)."""
-    names = {}
-    for key in ("object", "family"):
-        found = {str(m.get(key)) for m in metas}
-        if len(found) != 1:
-            raise ConfigError(
-                f"the selected datasets disagree on their {key} ({', '.join(sorted(found))}): train on "
-                "runs of one object and family, or use `python -m app train --object --family`"
-            )
-        names[key] = found.pop()
-    return models_root / names["object"] / names["family"], names
-
-
 @dataclass(frozen=True)
-class TrainOutcome:
+class TrainJobResult:
     result: Any  # app.learn.train.TrainResult
     store_table: str  # the model store's objects x families table (``eval --table``), after this run
 
 
-def train_job(session: Any, dataset_dirs: list[str], **overrides: Any) -> TrainOutcome:
+def train_job(session: Any, dataset_dirs: list[str], **overrides: Any) -> TrainJobResult:
     """Train on ``dataset_dirs`` with the profile's [train] section, the family's [family_train.<family>]
     keys and ``overrides`` on top; the stop key ends it after the current batch (the best epoch so far
     is stored)."""
-    from app.learn.evaluate import format_table, results_table
-    from app.learn.train import train_model
+    from app.learn.evaluate import format_table
 
-    if not dataset_dirs:
-        raise DatasetError("select at least one dataset to train on")
     with session.jobs.run("train", motion=False) as job:
-        data = load_for_training(dataset_dirs)
-        folder, names = model_dir_for(session.models_root, data.metas)
-        cfg = dataclasses.replace(train_config_for(session.profile, names["family"]), **overrides)
-        job.progress = folder
-        result = train_model(
-            data, cfg, folder, callback=job.history.append, stop_requested=session.stop_event.is_set,
-            metadata=names,
+        outcome = train(
+            session.profile, session.paths, dataset_dirs, overrides=overrides, cancel=session.stop_event,
+            progress=job.history.append,
         )  # fmt: skip
-        job.result = TrainOutcome(result, format_table(results_table(session.models_root)))
+        job.result = TrainJobResult(outcome.result, format_table(store_table(session.paths)))
         return job.result

@@ -86,7 +86,7 @@ class CoarseToFine:
 
     def __init__(
         self, cell: Any, profile: Any, p0: P0, coarse: StageModel, refine: StageModel | None = None, *,
-        history: ArmWithHistory | None = None, fusion: bool | None = None, twin: Any | None = None,
+        history: ArmWithHistory | None = None, fusion: bool | None = None,
         verifier: GraspVerifier | None = None, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None, on_stage: StageCallback | None = None,
         on_prediction: Callable[[PredictionEvent], None] | None = None,
@@ -103,9 +103,8 @@ class CoarseToFine:
             self.history, cell.camera, cell.clock, self.box, profile.camera.max_frame_age_s,
             self.cfg.stale_timeout_s, self.cancel, on_prediction,
         )  # fmt: skip
-        truth = twin if twin is not None else cell  # the twin's ground truth, when there is one
         verifier = verifier or build_verifier(
-            self.cfg.verifier, truth, self.history.tcp_pose, self.cfg, profile.trials.object_width_mm
+            self.cfg.verifier, cell, self.history.tcp_pose, self.cfg, profile.trials.object_width_mm
         )
         self.grasp_stage = GraspStage(
             self.history, cell.gripper, cell.clock, profile, self.cancel, verifier, confirm

@@ -1,6 +1,6 @@
 """The twin side of a trial: placing the object anew and the ground truth the errors are measured on.
 
-``TwinScene.of(cell, p0, profile)`` is None on a real cell (no ``place_object``): there the operator
+``TwinScene.of(cell.truth, p0, profile)`` is None on a real cell (no ground truth): there the operator
 places the object and the true P0 is unknown. On the twin the true P0 of a placement is the taught P0
 carried along with the object: ``T_true = T_obj_new @ inv(T_obj_taught) @ T_p0``.
 """
@@ -14,23 +14,23 @@ import numpy as np
 
 from app.control.p0 import P0
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
+from app.hw.contracts import GroundTruth
 
 log = logging.getLogger(__name__)
 
 
 class TwinScene:
-    def __init__(self, cell: Any, taught_object_pose_in_base: np.ndarray, p0: P0) -> None:
-        self.cell = cell
+    def __init__(self, truth: GroundTruth, taught_object_pose_in_base: np.ndarray, p0: P0) -> None:
+        self.cell = truth
         self.taught_object = np.asarray(taught_object_pose_in_base, dtype=float)
         self.p0 = p0
 
     @classmethod
-    def of(cls, cell: Any, p0: P0, profile: Any) -> TwinScene | None:
-        if not (
-            callable(getattr(cell, "place_object", None))
-            and callable(getattr(cell, "object_pose_in_base", None))
-        ):
+    def of(cls, truth: GroundTruth | None, p0: P0, profile: Any) -> TwinScene | None:
+        """The scene of a cell's ground truth (``cell.truth``); None on the real cell (no truth)."""
+        if truth is None:
             return None
+        cell = truth
         taught = p0.extra.get("object_pose_in_base") if isinstance(p0.extra, dict) else None
         if taught is None:
             # P0 taught by hand on the twin: the object stood where the profile puts it

@@ -136,11 +136,11 @@ def with_operator_confirm(verdict: Verdict, confirm: Confirm | None) -> Verdict:
 
 def build_verifier(kind: str, cell: Any, tcp_pose: Callable[[], np.ndarray], controller_cfg: Any,
                    expected_width_mm: float = 0.0) -> GraspVerifier:  # fmt: skip
-    """``auto``: twin ground truth where ``cell`` has it (``object_pose_in_base``), else the gripper's
+    """``auto``: the twin's ground truth where the cell has one (``cell.truth``), else the gripper's
     (``cell.gripper``)."""
     from app.errors import ConfigError
 
-    has_truth = callable(getattr(cell, "object_pose_in_base", None))
+    has_truth = cell.truth is not None
     if kind == "auto":
         kind = "twin" if has_truth else "gripper"
     if kind == "twin":
@@ -149,7 +149,7 @@ def build_verifier(kind: str, cell: Any, tcp_pose: Callable[[], np.ndarray], con
                 "controller.verifier = 'twin' needs the twin (object ground truth); on the real cell use "
                 "'gripper' or 'auto'"
             )
-        return TwinVerifier(cell, tcp_pose, controller_cfg)
+        return TwinVerifier(cell.truth, tcp_pose, controller_cfg)
     if kind == "gripper":
         return GripperVerifier(cell.gripper, expected_width_mm, controller_cfg.grip_width_tolerance_mm)
     raise ConfigError(f"controller.verifier = {kind!r}: choose auto, twin or gripper")

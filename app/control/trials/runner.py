@@ -90,10 +90,9 @@ class TrialRunner:
         trial_log: TrialLog | None, *, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None,
         on_stage: Callable[[str, StageRecord | None], None] | None = None,
-        on_prediction: Callable[[PredictionEvent], None] | None = None, twin: Any | None = None,
+        on_prediction: Callable[[PredictionEvent], None] | None = None,
     ) -> None:  # fmt: skip
         self.cell, self.profile, self.p0 = cell, profile, p0
-        self.twin = twin if twin is not None else cell  # ground truth and object placement, on the twin
         self.coarse, self.refine = coarse, refine
         self.log = trial_log
         self.confirm, self.on_stage, self.on_prediction = confirm, on_stage, on_prediction
@@ -105,7 +104,7 @@ class TrialRunner:
             profile, period, t.transit_speed_mps, profile.controller.rot_speed_radps
         )
         self.transit = CartesianMotion(self.history.safe_arm, transit_cfg, cancel_event=self.cancel)
-        self.scene = TwinScene.of(self.twin, p0, profile)
+        self.scene = TwinScene.of(cell.truth, p0, profile)  # None on the real cell
 
     def run(
         self, options: TrialOptions, progress_cb: Callable[[TrialProgress], None] | None = None
@@ -159,7 +158,7 @@ class TrialRunner:
     def _attempt(self, options: TrialOptions) -> tuple[C2FResult, AppError | None]:
         controller = CoarseToFine(
             self.cell, self.profile, self.p0, self.coarse, self.refine if options.refine else None,
-            history=self.history, fusion=options.fusion, twin=self.twin, confirm=self.confirm,
+            history=self.history, fusion=options.fusion, confirm=self.confirm,
             cancel_event=self.cancel,
             on_stage=self.on_stage, on_prediction=self.on_prediction,
         )  # fmt: skip
@@ -216,7 +215,7 @@ class TrialRunner:
             "index": index,
             "n": options.n,
             "time_utc": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
-            "cell_kind": "sim" if self.scene is not None else getattr(self.cell, "kind", "real"),
+            "cell_kind": self.cell.kind,
             "profile": {
                 "name": self.profile.name,
                 "hash": self.profile.source_hash,

@@ -22,20 +22,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from app.cell_factory import open_cell, profile_for_object
+from app.cell_factory import profile_for_object
 from app.config.schema import train_config_for
-from app.control.collection.collect import collect
-from app.control.collection.trajectories import FAMILY_FIELDS
-from app.control.grasping.models import load_stage_model
-from app.control.p0 import P0, make_p0, p0_pose_from_object
-from app.control.trials.log import TrialLog, read_trial_log, records_csv, summarise, summary_markdown
-from app.control.trials.runner import TrialOptions, TrialRunner
-from app.demo_plots import plot_convergence, stage_offsets_mm
+from app.control.collection import FAMILY_FIELDS
+from app.control.p0 import P0
+from app.control.trials import TrialOptions
 from app.errors import ConfigError
-from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
-from app.workflows.p0_store import load_p0, p0_path, save_p0
+from app.workflows.collect import collect_dataset
+from app.workflows.demo_plots import plot_convergence, stage_offsets_mm
+from app.workflows.p0_store import p0_path
+from app.workflows.paths import Paths
+from app.workflows.teach import teach
+from app.workflows.train import train
+from app.workflows.trials import TrialsOutcome, run_trials
 
 log = logging.getLogger(__name__)
 
@@ -173,64 +172,21 @@ def demo_profile(
     return profile_for_object(profile, object_name)
 
 
-def teach_from_object(profile: Any, data_root: Path | str) -> P0:
-    """Twin only: P0 above the scene object's true pose (what ``teach --from-object`` does), saved."""
-    if profile.kind != "sim":
-        raise ConfigError("P0 can be derived from the object only on the twin; teach it on the real cell")
-    cell = open_cell(profile).twin
-    try:
-        state = cell.arm.read_state()
-        pose, extra = p0_pose_from_object(cell.object_pose_in_base(), state.tcp_pose_in_base, profile.teach)
-    finally:
-        cell.close()
-    p0 = make_p0(
-        profile.scene.object,
-        pose,
-        profile.teach.grasp_depth_m,
-        profile.gripper.open_width_mm,
-        method="from-object",
-        profile_name=profile.name,
-        profile_hash=profile.source_hash,
-        joints_rad=np.asarray(state.joints_rad).tolist(),
-        extra=extra,
-    )
-    save_p0(data_root, p0)
-    return p0
-
-
-def ensure_twin_p0(profile: Any, data_root: Path | str, object_name: str, profile_arg: str = "sim") -> P0:
-    """The object's P0; on the twin, taught from the object first when there is none (a fresh clone).
-
-    On the real cell a missing P0 stays an error (``load_p0``'s, naming the teach command)."""
-    if p0_path(data_root, object_name).is_file() or profile.kind != "sim":
-        return load_p0(data_root, object_name, profile_arg=profile_arg)
-    profile = profile_for_object(profile, object_name)
-    log.info("no P0 for %s under %s: teaching it from the twin's object", object_name, data_root)
-    return teach_from_object(profile, data_root)
-
-
-def _collect(
-    profile: Any, p0: P0, family: str, n: int, out: Path, data_root: Path, stop: threading.Event
-) -> dict:
-    cprofile = collection_profile(profile)
-    writer = open_writer(cprofile, p0, family, n, 0, out, data_root, "sim")
-    cell = open_cell(cprofile, render_size_px(cprofile)).twin
-    try:
-        result = collect(cell, cprofile, p0, family, n, writer, None, stop)
-    finally:
-        cell.close()
-        writer.close(end=writer.count >= n)
+def _collect(profile: Any, paths: Paths, family: str, n: int, out: Path, stop: threading.Event) -> dict:
+    outcome = collect_dataset(profile, paths, profile.scene.object, family, samples=n, out=out, cancel=stop)
+    result = outcome.result
     if not result.complete:
         raise ConfigError(f"collecting {family} stopped at {result.samples}/{n} samples (stopped by request)")
     return {"dir": str(out), "samples": result.samples, "seconds": round(result.seconds, 2)}
 
 
-def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: threading.Event) -> dict:
-    from app.learn.train import train_from_dirs
-
-    meta = {"object": profile.scene.object, "family": family, "trained_by": "python -m app demo"}
-    cfg = train_config_for(profile, family)
-    result = train_from_dirs([dataset_dir], cfg, model_dir, metadata=meta, stop_requested=stop.is_set)
+def _train(profile: Any, paths: Paths, family: str, dataset_dir: Path, stop: threading.Event) -> dict:
+    obj = profile.scene.object
+    outcome = train(
+        profile, paths, [dataset_dir], object_name=obj, family=family, cancel=stop,
+        metadata={"trained_by": "python -m app demo"},
+    )  # fmt: skip
+    result, model_dir = outcome.result, outcome.model_dir
     m = result.val_metrics
     return {
         "dir": str(model_dir),
@@ -241,31 +197,6 @@ def _train(profile: Any, family: str, dataset_dir: Path, model_dir: Path, stop: 
         "val_rotation_error_mean_rad": m["rotation_error_rad"]["mean"],
         "loss_curve": str(model_dir / "loss_curve.png"),
     }
-
-
-def run_trials(
-    profile: Any,
-    p0: P0,
-    models_root: Path,
-    log_path: Path,
-    options: TrialOptions,
-    stop: threading.Event | None = None,
-    on_trial: Callable[[Any], None] | None = None,
-) -> list[dict]:
-    """A batch of trials with the (object, family) models of ``models_root``; the batch's records."""
-    from app.learn.store import ModelStore
-
-    store, cfg = ModelStore(models_root), profile.controller
-    coarse = load_stage_model(store, p0.object_name, cfg.coarse_family, cfg)
-    refine = load_stage_model(store, p0.object_name, cfg.refine_family, cfg) if options.refine else None
-    with TrialLog(log_path) as trial_log:
-        cell = open_cell(profile, render_size_px(profile)).twin
-        try:
-            runner = TrialRunner(cell, profile, p0, coarse, refine, trial_log, cancel_event=stop)
-            runner.run(options, on_trial)
-        finally:
-            cell.close()
-    return read_trial_log(log_path, batch_id=options.batch_id)
 
 
 def install_models(model_dirs: dict[str, Path], models_root: Path, object_name: str) -> list[str]:
@@ -297,7 +228,7 @@ def run_demo(
         raise ConfigError(f"{out} is not empty: give another --out folder (the demo never overwrites a run)")
     started = time.monotonic()
     obj = profile.scene.object
-    data_root, models_root = out / "data", out / "models"
+    paths = Paths(out / "data", out / "models", out / "trials")
     timings: dict[str, float] = {}
 
     def step(name: str, fn: Callable[[], Any]) -> Any:
@@ -308,7 +239,7 @@ def run_demo(
         return value
 
     say(f"demo ({sizes.name}) in {out}: object {obj}, profile {profile.name}")
-    p0 = step("teach", lambda: teach_from_object(profile, data_root))
+    p0 = step("teach", lambda: teach(profile, paths, obj, from_object=True).p0)
     datasets, models = {}, {}
     families = (profile.controller.refine_family, profile.controller.coarse_family)
     for family in families:
@@ -316,14 +247,12 @@ def run_demo(
         say(f"collect {family}: {n} samples")
         ds = out / "datasets" / obj / family
         datasets[family] = step(
-            f"collect_{family}", lambda f=family, n=n, ds=ds: _collect(profile, p0, f, n, ds, data_root, stop)
+            f"collect_{family}", lambda f=family, n=n, ds=ds: _collect(profile, paths, f, n, ds, stop)
         )
     for family in families:
         say(f"train {family}: up to {profile.train.epochs} epochs")
-        ds, md = out / "datasets" / obj / family, models_root / obj / family
-        models[family] = step(
-            f"train_{family}", lambda f=family, ds=ds, md=md: _train(profile, f, ds, md, stop)
-        )
+        ds = out / "datasets" / obj / family
+        models[family] = step(f"train_{family}", lambda f=family, ds=ds: _train(profile, paths, f, ds, stop))
     options = TrialOptions(
         n=sizes.trials, seed=profile.trials.seed, yaw_range_deg=profile.trials.yaw_range_deg
     )
@@ -333,21 +262,14 @@ def run_demo(
     def on_trial(p: Any) -> None:
         say(f"trial {p.index + 1}/{p.n}: {p.outcome}{f' ({p.failure_kind})' if p.failure_kind else ''}")
 
-    records = step("trials", lambda: run_trials(profile, p0, models_root, log_path, options, stop, on_trial))
-    return _finish(
-        out,
-        sizes,
-        profile,
-        p0,
-        datasets,
-        models,
-        records,
-        log_path,
-        options,
-        timings,
-        started,
-        install_models_root,
+    title = f"demo ({sizes.name}) {obj}"
+    trials = step(
+        "trials",
+        lambda: run_trials(
+            profile, paths, obj, options, log_path=log_path, cancel=stop, progress=on_trial, title=title
+        ),
     )
+    return _finish(out, sizes, profile, p0, datasets, models, trials, timings, started, install_models_root)
 
 
 def _finish(
@@ -357,20 +279,13 @@ def _finish(
     p0: P0,
     datasets: dict,
     models: dict,
-    records: list,
-    log_path: Path,
-    options: TrialOptions,
+    trials: TrialsOutcome,
     timings: dict,
     started: float,
     install_models_root: Path | str | None,
 ) -> dict[str, Any]:
-    from app.dataset.format import write_file_atomic
-
-    summary = summarise(records)
+    summary, records = trials.summary, trials.records
     title = f"demo ({sizes.name}) {p0.object_name}: {summary['trials']} trials"
-    md_path, csv_path = out / "trials" / "summary.md", out / "trials" / "summary.csv"
-    write_file_atomic(md_path, summary_markdown(summary, title).encode())
-    write_file_atomic(csv_path, records_csv(records).encode())
     plot_path = out / "plots" / "convergence.png"
     convergence = plot_convergence(stage_offsets_mm(records), plot_path, title)
     curves = {}
@@ -398,10 +313,10 @@ def _finish(
         "models": models,
         "trials": {
             **summary,
-            "log": str(log_path),
-            "summary_md": str(md_path),
-            "summary_csv": str(csv_path),
-            "batch_id": options.batch_id,
+            "log": str(trials.log_path),
+            "summary_md": str(trials.summary_md),
+            "summary_csv": str(trials.summary_csv),
+            "batch_id": trials.batch_id,
         },
         "convergence": convergence,
         "plots": {"convergence": str(plot_path), **{f"loss_{f}": p for f, p in curves.items()}},

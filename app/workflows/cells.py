@@ -1,0 +1,36 @@
+"""A cell for one workflow run: a front end that holds none (the CLI, the demo, a bench script) opens
+it here and it is closed when the run ends; the TUI passes the cell of its session instead."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from typing import Any
+
+from app.cell_factory import open_cell
+from app.errors import ConfigError
+from app.hw.contracts import Cell
+
+
+@contextlib.contextmanager
+def cell_for(profile: Any, cell: Cell | None, image_size_px: tuple[int, int] | None = None) -> Iterator[Cell]:
+    """``cell`` itself (left open: its owner closes it), or a new one of ``profile``, closed afterwards."""
+    if cell is not None:
+        yield cell
+        return
+    opened = open_cell(profile, image_size_px)
+    try:
+        yield opened
+    finally:
+        opened.close()
+
+
+def require_shown_object(cell: Cell, object_name: str) -> None:
+    """On the twin a job for another object than the one it shows would teach, collect or grasp the
+    wrong thing: refuse it, naming the fix."""
+    truth = cell.truth
+    if truth is not None and object_name != truth.object_name:
+        raise ConfigError(
+            f"the twin shows the {truth.object_name}, not {object_name!r}: pick {truth.object_name!r}, "
+            f"or restart with `python -m app tui --object {object_name}`"
+        )

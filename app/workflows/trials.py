@@ -1,0 +1,97 @@
+"""Trials: a batch of coarse-to-fine grasp trials with the object's stage models, logged one JSON line
+per trial (crash-safe) and summarised next to the log (markdown and CSV, read back from the log itself:
+what the summary says is what the file holds)."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from app.cell_factory import profile_for_object
+from app.control.grasping import PredictionEvent, StageRecord, load_stage_model
+from app.control.trials import TrialLog, TrialOptions, TrialProgress, TrialRunner, read_trial_log, summarise
+from app.control.trials.log import records_csv, summary_markdown
+from app.dataset.format import write_file_atomic
+from app.hw.contracts import Cell
+from app.workflows.cells import cell_for, require_shown_object
+from app.workflows.dataset_runs import render_size_px
+from app.workflows.paths import Paths
+from app.workflows.teach import ensure_p0
+
+
+@dataclass(frozen=True)
+class StageFamilies:
+    coarse: str
+    refine: str
+
+    @classmethod
+    def of(cls, controller_cfg: Any, rotation: bool = False) -> StageFamilies:
+        """The profile's families, or the -rot ones when the object turns (``rotation``)."""
+        if rotation:
+            return cls("cone-rot", "planar-rot")
+        return cls(str(controller_cfg.coarse_family), str(controller_cfg.refine_family))
+
+
+@dataclass
+class TrialsOutcome:
+    batch_id: str
+    log_path: Path
+    summary_md: Path
+    summary_csv: Path
+    records: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+    cancelled: bool = False
+
+
+def trial_log_path(paths: Paths, object_name: str) -> Path:
+    return paths.trials_root / object_name / "trials.jsonl"
+
+
+def summary_paths(log_path: Path, batch_id: str) -> tuple[Path, Path]:
+    stem = log_path.name.removesuffix(".jsonl")
+    return (
+        log_path.with_name(f"{stem}-{batch_id}.summary.md"),
+        log_path.with_name(f"{stem}-{batch_id}.summary.csv"),
+    )
+
+
+def run_trials(
+    profile: Any, paths: Paths, object_name: str, options: TrialOptions, *,
+    families: StageFamilies | None = None, log_path: Path | None = None, cell: Cell | None = None,
+    cancel: threading.Event | None = None, progress: Callable[[TrialProgress], None] | None = None,
+    on_stage: Callable[[str, StageRecord | None], None] | None = None,
+    on_prediction: Callable[[PredictionEvent], None] | None = None, confirm: Any = None,
+    profile_arg: str = "sim", title: str = "",
+) -> TrialsOutcome:  # fmt: skip
+    """``options.n`` trials on ``cell`` (or a cell of the profile opened for the batch).
+
+    On the twin a missing P0 is taught from the object first. ``progress`` hears each finished trial,
+    ``on_stage`` / ``on_prediction`` the live stage and each prediction (the TUI's view)."""
+    from app.learn.store import ModelStore
+
+    profile = profile_for_object(profile, object_name)  # the twin shows that object
+    fam = families or StageFamilies.of(profile.controller)
+    cfg = profile.controller
+    if cell is not None:
+        require_shown_object(cell, object_name)
+    p0 = ensure_p0(profile, paths, object_name, profile_arg=profile_arg)
+    store = ModelStore(paths.models_root)
+    coarse = load_stage_model(store, object_name, fam.coarse, cfg)
+    refine = load_stage_model(store, object_name, fam.refine, cfg) if options.refine else None
+    log_path = log_path or trial_log_path(paths, object_name)
+    with TrialLog(log_path) as trial_log, cell_for(profile, cell, render_size_px(profile)) as c:
+        runner = TrialRunner(
+            c, profile, p0, coarse, refine, trial_log, confirm=confirm, cancel_event=cancel,
+            on_stage=on_stage, on_prediction=on_prediction,
+        )  # fmt: skip
+        batch = runner.run(options, progress)
+    records = read_trial_log(log_path, batch_id=options.batch_id)
+    summary = summarise(records)
+    md_path, csv_path = summary_paths(log_path, options.batch_id)
+    heading = title or f"trials {options.batch_id}: {object_name}, profile {profile.name}"
+    write_file_atomic(md_path, summary_markdown(summary, heading).encode())
+    write_file_atomic(csv_path, records_csv(records).encode())
+    return TrialsOutcome(options.batch_id, log_path, md_path, csv_path, records, summary, batch.cancelled)
