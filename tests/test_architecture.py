@@ -71,3 +71,60 @@ def test_the_ui_never_imports_vendor_sdks_or_mujoco():
 def test_data_and_learning_know_nothing_of_robots(package):
     assert _sources(package)
     assert _offenders(_sources(package), ("app.hw", "app.sim", "app.control")) == []
+
+
+UPPER = {
+    "hw": ("app.control", "app.workflows", "app.ui", "app.cli", "app.cell_factory", "app.doctor"),
+    "sim": ("app.control", "app.workflows", "app.ui", "app.cli", "app.cell_factory", "app.doctor"),
+    "control": ("app.workflows", "app.ui", "app.cli", "app.cell_factory", "app.doctor"),
+    "workflows": ("app.ui", "app.cli"),
+    "ui": ("app.cli",),
+}
+
+
+@pytest.mark.parametrize("package", sorted(UPPER))
+def test_no_layer_imports_one_above_it(package):
+    assert _sources(package)
+    assert _offenders(_sources(package), UPPER[package]) == []
+
+
+def test_the_cli_does_not_import_the_ui_except_to_start_it():
+    files = [p for p in _sources("cli") if p.name != "tui_cmd.py"]
+    assert _offenders(files, ("app.ui",)) == []
+
+
+CONTROL_PACKAGES = ("motion", "collection", "grasping", "trials")
+
+
+def test_control_packages_import_each_other_only_through_their_exports():
+    """``from app.control.grasping import X``, never ``app.control.grasping.servo`` from another package;
+    and motion, the lowest, imports none of the others."""
+    bad = []
+    for package in CONTROL_PACKAGES:
+        for path in _sources("control", package):
+            for name in imported_modules(path):
+                parts = name.split(".")
+                if len(parts) < 3 or parts[:2] != ["app", "control"] or parts[2] not in CONTROL_PACKAGES:
+                    continue
+                other = parts[2]
+                if other == package:
+                    continue
+                exported = len(parts) == 3 or (
+                    len(parts) == 4 and not (APP / "control" / other / f"{parts[3]}.py").exists()
+                )
+                if not exported or (package == "motion"):
+                    bad.append(f"{path.relative_to(APP.parent)} imports {name}")
+    assert bad == []
+
+
+def test_ground_truth_is_reached_only_through_cell_truth():
+    """No ``getattr(cell, "object_pose_in_base")`` style tests of what a cell is (GroundTruth instead)."""
+    import re
+
+    probe = re.compile(
+        r"(getattr|hasattr)\([^)]*[\"'](object_pose_in_base|place_object)[\"']|twin: Any|twin="
+    )
+    bad = []
+    for path in _sources("control") + _sources("workflows"):
+        bad += [f"{path.relative_to(APP.parent)}: {m.group(0)}" for m in probe.finditer(path.read_text())]
+    assert bad == []
