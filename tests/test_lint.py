@@ -25,3 +25,11 @@ def test_ruff_check_is_clean():
 def test_ruff_format_is_clean():
     proc = ruff("format", "--check", ".")
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_every_slow_module_exists():
+    """A renamed test module must not drop out of the ``slow`` marker silently (tests/conftest.py)."""
+    from conftest import SLOW_MODULES
+
+    missing = sorted(m for m in SLOW_MODULES if not (ROOT / "tests" / f"{m}.py").is_file())
+    assert missing == []
