@@ -12,7 +12,6 @@ usable and the operator sees which link is down. Every arm is wrapped in the ope
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -57,7 +56,9 @@ class SessionCell:
 
 def realtime_profile(profile: Any) -> Any:
     """The twin profile on the wall-clock pace (the UI never runs the fast clock)."""
-    return dataclasses.replace(profile, sim=dataclasses.replace(profile.sim, clock="realtime"))
+    return profile.with_overrides(
+        {"sim": {"clock": "realtime"}}, reason="the UI runs the twin on the wall clock"
+    )
 
 
 def build_session_cell(profile: Any, stop_event: threading.Event) -> SessionCell:

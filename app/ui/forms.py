@@ -36,6 +36,12 @@ def whole_number(
     return value
 
 
+def seed(text: str) -> int:
+    """A seed: a whole number of at least 0; blank is seed 0."""
+    value = whole_number(text, "seed", minimum=0, blank=0, blank_means="seed 0")
+    return 0 if value is None else value
+
+
 def number(text: str, what: str, *, low: float, high: float, unit: str = "") -> float:
     """A float within ``[low, high]``."""
     raw = text.strip()

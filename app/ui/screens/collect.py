@@ -93,8 +93,7 @@ class CollectPane(Pane):
                 self.field_value("#collect-samples"), "samples",
                 blank_means=f"the {family} default ({default})",
             )  # fmt: skip
-            seed = forms.whole_number(self.field_value("#collect-seed"), "seed", minimum=0, blank=0,
-                                      blank_means="seed 0")  # fmt: skip
+            seed = forms.seed(self.field_value("#collect-seed"))
         except forms.FieldError as exc:
             self.refuse("#collect-form", exc)
             return

@@ -112,8 +112,7 @@ class TrialsPane(Pane):
             n = forms.count(self.field_value("#trials-n"), "batch size") if batch else 1
             yaw = (forms.number(self.field_value("#trials-yaw"), "yaw range", low=0.0, high=180.0, unit="°")
                    if rotation else 0.0)  # fmt: skip
-            seed = forms.whole_number(self.field_value("#trials-seed"), "seed", minimum=0, blank=0,
-                                      blank_means="seed 0")  # fmt: skip
+            seed = forms.seed(self.field_value("#trials-seed"))
         except forms.FieldError as exc:
             self.refuse("#trials-form", exc)
             return
