@@ -192,3 +192,21 @@ def test_safe_arm_stops_and_names_why_when_the_arm_does_not_allow_motion(flags, 
         gate.servo(HOME)
     assert arm.sent == []
     assert arm.stops == 1
+
+
+def test_the_state_is_read_once_per_control_cycle_however_long_it_lasts():
+    import time
+
+    arm = RecordingArm()
+    reads = []
+    read = arm.read_state
+    arm.read_state = lambda: (reads.append(1), read())[1]
+    gate = SafeArm(arm, make_filter())
+    first = gate.cycle_state()
+    time.sleep(0.03)  # a slow cycle: longer than any wall-time reuse window would allow
+    assert gate.cycle_state() is first and len(reads) == 1
+    gate.wait_period()  # the cycle ends: the next use reads the arm again
+    assert gate.cycle_state() is not first and len(reads) == 2
+    gate.stop()  # stopping changes what the arm reports
+    gate.cycle_state()
+    assert len(reads) == 3

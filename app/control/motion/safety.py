@@ -11,7 +11,6 @@ the last sent pose and the clamp/refusal counts.
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -26,7 +25,6 @@ log = logging.getLogger(__name__)
 
 Action = Literal["pass", "clamp", "refuse"]
 _SLACK = 1e-12  # a command exactly on a limit passes
-STATE_REUSE_S = 0.02  # wall time a state read stays usable within one cycle (a cycle is 2 ms)
 
 
 @dataclass(frozen=True)
@@ -183,7 +181,6 @@ class SafeArm:
         self.clamp_count = 0
         self.refusal_count = 0
         self._state_fresh = False  # latest_state was read during the current cycle
-        self._state_read_wall_s = 0.0
         self._step_reference: np.ndarray | None = None  # last setpoint of the live stream
 
     @property
@@ -198,7 +195,6 @@ class SafeArm:
     def read_state(self) -> ArmState:
         self.latest_state = self._arm.read_state()
         self._state_fresh = True
-        self._state_read_wall_s = time.monotonic()
         return self.latest_state
 
     def stream_start_pose(self) -> np.ndarray:
@@ -251,13 +247,11 @@ class SafeArm:
         self._arm.stop()
 
     def cycle_state(self) -> ArmState:
-        """The state of the current cycle: read once after each ``wait_period``, then reused.
-
-        A read older than ``STATE_REUSE_S`` of wall time is never reused (the caller may have paused
-        between cycles, e.g. between two moves).
-        """
-        fresh = self._state_fresh and time.monotonic() - self._state_read_wall_s < STATE_REUSE_S
-        if fresh and self.latest_state is not None:
+        """The state of the current cycle: read once after each ``wait_period``, then reused until the
+        cycle ends (``wait_period``) or the arm is stopped; a new motion reads afresh
+        (``stream_start_pose``). The cycle, not the wall clock, decides: on a slow machine a cycle may
+        last longer than its period, and its one state read stays the truth of that cycle."""
+        if self._state_fresh and self.latest_state is not None:
             return self.latest_state
         return self.read_state()
 
