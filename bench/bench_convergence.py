@@ -28,7 +28,7 @@ from app.control.trials.runner import TrialRunner
 from app.geometry import pose_to_matrix, yaw_of
 from app.learn.store import ModelStore
 from app.workflows.dataset_runs import render_size_px
-from app.workflows.demo_plots import plot_convergence, stage_offsets_mm
+from app.workflows.demo_plots import plot_convergence, stage_end_offsets_mm
 
 
 def run_grid(args: argparse.Namespace) -> list[dict]:
@@ -64,7 +64,7 @@ def run_grid(args: argparse.Namespace) -> list[dict]:
                         "outcome": result.outcome,
                         "failure_kind": result.failure_kind,
                         "placement": {"true_p0_pose_in_base": truth.tolist()},
-                        "stages": [s.to_dict() for s in result.stages],
+                        "stages": result.stages,
                     }
                 )
                 print(
@@ -93,7 +93,8 @@ def main() -> None:
     png = Path(args.out) / f"convergence_{tag}.png"
     span, height = args.span_m * 1e3, args.height_m * 1e3
     title = f"{args.object}: {len(records)} starts, +-{span:.0f} mm, {height:.0f} mm above P0"
-    stats = plot_convergence(stage_offsets_mm(records), png, title)
+    ends = [(r["placement"]["true_p0_pose_in_base"], r["stages"]) for r in records]
+    stats = plot_convergence(stage_end_offsets_mm(ends), png, title)
     successes = sum(r["outcome"] == "success" for r in records)
     print(machine_line())
     print(

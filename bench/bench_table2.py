@@ -31,7 +31,7 @@ from common import bench_profile, machine_line, twin_p0
 from app.cell_factory import open_cell
 from app.config import load_profile
 from app.control.collection.collect import collect
-from app.control.collection.trajectories import FAMILY_FIELDS
+from app.control.collection.trajectories import Family
 from app.dataset.format import read_meta
 from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector
@@ -73,8 +73,8 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: st
             f"{out} holds an unfinished held-out set or one of {meta.get('requested_samples')} samples, not "
             f"{n}: delete it or give another --held-out-root"
         )
-    profile = bench_profile(obj, with_yaw=family.endswith("-rot"))
-    field = FAMILY_FIELDS[family]
+    profile = bench_profile(obj, with_yaw=Family.parse(family).has_yaw)
+    field = Family.parse(family).field
     seed, paths = HELD_OUT_SETS[held_out_set]
     fam_cfg = dataclasses.replace(getattr(profile.collect, field), **paths.get(family, {}))
     profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{field: fam_cfg}))

@@ -18,14 +18,17 @@ from c2f_fixtures import twin_profile, write_profile
 
 from app.config import load_profile
 from app.control.collection.labels import correction_to_p0
+from app.control.grasping import FailureKind
 from app.control.grasping.checks import LabelRange
 from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.fusion import MeasurementNoise
 from app.control.grasping.models import StageModel
 from app.control.grasping.scene import TwinScene
 from app.control.p0 import make_p0, pregrasp_pose_above
-from app.control.trials.log import TrialLog, read_trial_log
+from app.control.trials import read_trial_records
+from app.control.trials.log import TrialLog, encode_record, read_trial_log
 from app.control.trials.runner import TrialOptions, TrialRunner
+from app.errors import HardwareError
 from app.hw.contracts import Cell, Frame
 from app.sim import build_twin_cell
 
@@ -49,6 +52,17 @@ object_offset_m = 0.015
 )
 
 WIDE = LabelRange(np.full(3, -0.3), np.full(3, 0.3), np.pi)
+RECORD_KEYS = [  # format c2f-trial/1: the keys of a trial log line, in their order
+    "format", "batch_id", "trial_id", "index", "n", "time_utc", "cell_kind", "profile", "object", "p0",
+    "models", "fusion", "refine_enabled", "seed", "trial_seed", "yaw_range_deg", "start_pose_in_base",
+    "start_offset_m", "placement", "outcome", "failure_kind", "failure_reason", "stages", "verdict",
+    "pregrasp_pose_in_base", "tcp_range_m", "servo_box_m", "abort_batch", "started_utc", "return_ok",
+    "duration_s", "wall_s",
+]  # fmt: skip
+STAGE_KEYS = [
+    "name", "ok", "end_reason", "message", "predictions", "cycles", "duration_s", "final_tcp_pose_in_base",
+    "final_target_in_base", "last_t_xyz_m", "last_q_wxyz",
+]  # fmt: skip
 
 
 class Oracle:
@@ -119,7 +133,14 @@ def test_an_oracle_trial_converges_grasps_and_is_logged(twin, profile, p0, tmp_p
         )
         batch = runner.run(TrialOptions(n=1, seed=3, batch_id="oracle"))
     [rec] = read_trial_log(tmp_path / "t.jsonl")
-    assert rec == batch.records[0]
+    assert rec == batch.records[0].to_json()  # the log holds what the runner made
+    assert list(rec) == RECORD_KEYS
+    for s in rec["stages"]:  # the stage record, what its stage adds, then the errors against the truth
+        assert list(s)[: len(STAGE_KEYS)] == STAGE_KEYS
+        assert list(s)[-3:] == ["planar_error_m", "height_error_m", "yaw_error_rad"]
+    [typed] = read_trial_records(tmp_path / "t.jsonl")
+    assert typed == batch.records[0]
+    assert encode_record(typed.to_json()) == (tmp_path / "t.jsonl").read_bytes()  # byte for byte
     assert rec["outcome"] == "success", rec["failure_reason"]
     stages = {s["name"]: s for s in rec["stages"]}
     assert list(stages) == ["coarse", "refine", "grasp", "release"]
@@ -131,6 +152,22 @@ def test_an_oracle_trial_converges_grasps_and_is_logged(twin, profile, p0, tmp_p
     assert np.all(lo[:2] >= np.array(rec["servo_box_m"]["lo_m"])[:2] - 1e-3)
     assert np.all(hi <= np.array(rec["servo_box_m"]["hi_m"]) + 1e-3)
     assert rec["return_ok"] and rec["models"]["coarse"]["family"] == "cone"
+
+
+def test_an_error_outside_the_stages_is_logged_as_the_stages_spell_it(twin, profile, p0, monkeypatch):
+    """The runner's own catch (an AppError the controller did not turn into a stage failure) used to log
+    the class name ("HardwareError") where the stages wrote "hardware_error": now one spelling."""
+
+    def lost_connection(self):
+        raise HardwareError("the arm went away")
+
+    monkeypatch.setattr(CoarseToFine, "run", lost_connection)
+    runner = TrialRunner(twin, profile, p0, stage_model("cone", None), None, trial_log=None)
+    record = runner.run_one(0, TrialOptions(n=1, batch_id="err"))
+    assert record.outcome == "failure" and record.failure_kind is FailureKind.HARDWARE_ERROR
+    assert (
+        record.to_json()["failure_kind"] == "hardware_error" and record.failure_reason == "the arm went away"
+    )
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 import dataclasses
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -165,3 +166,45 @@ def test_unknown_family_and_inverted_heights_are_config_errors():
     bad = dataclasses.replace(PROFILE.collect.cone, height_min_m=0.2)
     with pytest.raises(ConfigError, match="height_min_m"):
         next(tr.iter_segments("cone", bad, 0))
+
+
+def test_the_families_are_an_enum_whose_values_are_the_names_profiles_and_the_cli_use():
+    assert tr.FAMILIES == ("planar", "planar-rot", "cone", "cone-rot")
+    assert [f.value for f in tr.Family] == list(tr.FAMILIES)
+    assert tr.FAMILY_FIELDS == {
+        "planar": "planar",
+        "planar-rot": "planar_rot",
+        "cone": "cone",
+        "cone-rot": "cone_rot",
+    }
+    for name in tr.FAMILIES:
+        family = tr.Family(name)
+        assert family == name and str(family) == name and f"{family}" == name  # a string where one is wanted
+        assert json.loads(json.dumps({family: family})) == {name: name}
+        assert tr.Family.parse(name) is family and tr.Family.parse(family) is family
+        assert family.has_yaw == name.endswith("-rot") and family.is_cone == name.startswith("cone")
+        assert family.field == tr.FAMILY_FIELDS[name]
+        assert tr.family_config(PROFILE.collect, family) is tr.family_config(PROFILE.collect, name)
+    assert [f for f in tr.Family if f.has_yaw] == [tr.Family.PLANAR_ROT, tr.Family.CONE_ROT]
+    with pytest.raises(
+        ConfigError, match="unknown trajectory family 'spiral': choose one of planar, planar-rot, "
+    ):
+        tr.Family.parse("spiral")
+    with pytest.raises(ConfigError, match="unknown trajectory family 'cone_rot'"):
+        tr.family_config(PROFILE.collect, "cone_rot")
+
+
+def test_a_stage_model_takes_a_family_name_and_knows_whether_it_turns_the_tool():
+    from app.control.grasping import StageModel
+    from app.control.grasping.checks import LabelRange
+    from app.control.grasping.fusion import MeasurementNoise
+
+    def model(family):
+        return StageModel(
+            family, lambda image: None, LabelRange(-np.ones(3), np.ones(3), 1.0), MeasurementNoise(1, 1)
+        )
+
+    assert model("planar-rot").family is tr.Family.PLANAR_ROT and model("planar-rot").with_yaw
+    assert not model(tr.Family.CONE).with_yaw and model("cone").info()["family"] == "cone"
+    with pytest.raises(ConfigError, match="unknown trajectory family 'synthetic'"):
+        model("synthetic")

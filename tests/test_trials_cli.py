@@ -21,7 +21,7 @@ import pytest
 import torch
 from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
-from app.control.trials.log import read_trial_log, wilson_interval
+from app.control.trials.log import read_trial_log, read_trial_records, summarise, wilson_interval
 from app.learn.model import build_model, parse_arch
 from app.learn.preprocess import Normalisation
 from app.learn.store import save_model
@@ -116,6 +116,9 @@ def test_sigkill_mid_batch_leaves_every_finished_trial_complete(setup):
         assert r["outcome"] in ("success", "failure") and r["stages"] and r["stages"][0]["name"] == "coarse"
         assert r["seed"] == 5 and r["models"]["coarse"]["weights_sha256"]
     assert read_trial_log(log) == records
+    assert [
+        r.to_json() for r in read_trial_records(log)
+    ] == records  # each line reads back checked, as written
 
 
 def test_json_summary_agrees_with_the_log(setup):
@@ -140,6 +143,8 @@ def test_json_summary_agrees_with_the_log(setup):
     assert summary["fusion"] is False and summary["refine"] is True
     assert [r["index"] for r in records] == [0, 1, 2]
     assert len(read_trial_log(log)) == 4  # the older batch's line is kept, the torn line skipped
+    typed = read_trial_records(log, batch_id=summary["batch_id"])  # the older (partial) line: not this batch
+    assert [r.to_json() for r in typed] == records and summarise(typed)["failures"] == summary["failures"]
     md, csv_text = Path(summary["summary_md"]).read_text(), Path(summary["summary_csv"]).read_text()
     assert "| trials | 3 |" in md and csv_text.count("\n") == 4
 

@@ -8,7 +8,9 @@ import logging
 from types import SimpleNamespace
 
 import pytest
+from trial_records import record_json
 
+from app.control.trials import TrialRecord
 from app.sim.clock import LagReport
 from app.ui import forms
 from app.ui.screens.collect import progress_text
@@ -90,9 +92,7 @@ def test_lag_warnings_are_summarised(caplog):
 
 
 def test_trial_rows_read_a_log_record():
-    record = {
-        "index": 4, "outcome": "failure", "failure_kind": "not_held", "failure_reason": "x" * 90,
-        "duration_s": 12.345, "stages": [{"name": "coarse", "planar_error_m": 0.0042}],
-    }  # fmt: skip
-    row = trial_row(record)
+    line = {**record_json(4, "failure", 4.2, None, failure_kind="not_held"), "failure_reason": "x" * 90}
+    line["duration_s"] = 12.345
+    row = trial_row(TrialRecord.from_json(line, "test"))
     assert row == ("5", "failure", "not_held", "x" * 60, "4.2", "-", "12.3")

@@ -70,7 +70,7 @@ def run_trials(
     ``rotation``: the object turns within +- ``yaw_range_deg`` and the -rot model families serve
     (cone-rot, planar-rot); without it the profile's families and no yaw.
     """
-    from app.control.trials import TrialOptions, read_trial_log
+    from app.control.trials import TrialOptions, read_trial_records
 
     profile = session.profile
     session.require_motion("trials")
@@ -85,7 +85,7 @@ def run_trials(
         live = _LiveFeed(job, options.n)
 
         def finished_one(p: Any) -> None:
-            job.history = read_trial_log(path, batch_id=options.batch_id)  # the table reads the log itself
+            job.history = read_trial_records(path, batch_id=options.batch_id)  # the table reads the log
             live.next_trial(p.index + 1)
             session.clear_path()
 

@@ -1,7 +1,8 @@
 """Convergence figures (paper Fig. 4): where the TCP ended after each stage, relative to the true P0.
 
-``stage_offsets_mm(records)`` reads trial records (``app.control.trials.runner``) and returns, per stage, the
-TCP position at the stage's end minus the true P0 of that trial's placement (base frame, mm).
+``stage_offsets_mm(records)`` reads trial records (:class:`~app.control.trials.TrialRecord`) and returns, per
+stage, the TCP position at the stage's end minus the true P0 of that trial's placement (base frame, mm);
+``stage_end_offsets_mm`` does the same for (true P0, stages) pairs (a controller's stage records).
 ``convergence_stats`` gives centroids, smallest enclosing circles (XY) and spheres (XYZ);
 ``plot_convergence`` draws the XY and XZ scatter with those circles (matplotlib Agg, no display).
 """
@@ -9,9 +10,9 @@ TCP position at the stage's end minus the true P0 of that trial's placement (bas
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import matplotlib
 
@@ -19,23 +20,39 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+if TYPE_CHECKING:
+    from app.control.trials import TrialRecord
+
 log = logging.getLogger(__name__)
 
 STAGES = ("coarse", "refine")
 _EPS = 1e-9
 
 
-def stage_offsets_mm(records: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:
+class StageEnd(Protocol):
+    """Where a stage ended: a trial record's stage or the controller's StageRecord."""
+
+    name: str
+    final_tcp_pose_in_base: list[float]
+
+
+def stage_offsets_mm(records: Sequence[TrialRecord]) -> dict[str, np.ndarray]:
     """Per stage, an (n, 3) array: final TCP position minus the true P0 (mm, base frame)."""
+    return stage_end_offsets_mm((r.true_p0_pose_in_base, r.stages) for r in records)
+
+
+def stage_end_offsets_mm(
+    trials: Iterable[tuple[Sequence[float] | None, Sequence[StageEnd]]],
+) -> dict[str, np.ndarray]:
+    """:func:`stage_offsets_mm` of (true P0 pose or None, the trial's stages) pairs."""
     out: dict[str, list[np.ndarray]] = {s: [] for s in STAGES}
-    for r in records:
-        truth = (r.get("placement") or {}).get("true_p0_pose_in_base")
+    for truth, stages in trials:
         if truth is None:
             continue
-        for stage in r.get("stages", []):
-            pose = stage.get("final_tcp_pose_in_base") or []
-            if stage.get("name") in out and len(pose) == 6:
-                out[stage["name"]].append((np.asarray(pose[:3]) - np.asarray(truth[:3])) * 1e3)
+        for stage in stages:
+            pose = stage.final_tcp_pose_in_base
+            if stage.name in out and len(pose) == 6:
+                out[stage.name].append((np.asarray(pose[:3]) - np.asarray(truth[:3])) * 1e3)
     return {s: np.array(v, dtype=float).reshape(-1, 3) for s, v in out.items()}
 
 

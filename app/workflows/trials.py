@@ -11,8 +11,17 @@ from pathlib import Path
 from typing import Any
 
 from app.cell_factory import profile_for_object
+from app.control.collection import Family
 from app.control.grasping import PredictionEvent, StageRecord, load_stage_model
-from app.control.trials import TrialLog, TrialOptions, TrialProgress, TrialRunner, read_trial_log, summarise
+from app.control.trials import (
+    TrialLog,
+    TrialOptions,
+    TrialProgress,
+    TrialRecord,
+    TrialRunner,
+    read_trial_records,
+    summarise,
+)
 from app.control.trials.log import records_csv, summary_markdown
 from app.dataset.format import write_file_atomic
 from app.hw.contracts import Cell
@@ -24,15 +33,19 @@ from app.workflows.teach import ensure_p0
 
 @dataclass(frozen=True)
 class StageFamilies:
-    coarse: str
-    refine: str
+    coarse: Family  # family names (str) are taken too
+    refine: Family
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "coarse", Family.parse(self.coarse))
+        object.__setattr__(self, "refine", Family.parse(self.refine))
 
     @classmethod
     def of(cls, controller_cfg: Any, rotation: bool = False) -> StageFamilies:
         """The profile's families, or the -rot ones when the object turns (``rotation``)."""
         if rotation:
-            return cls("cone-rot", "planar-rot")
-        return cls(str(controller_cfg.coarse_family), str(controller_cfg.refine_family))
+            return cls(Family.CONE_ROT, Family.PLANAR_ROT)
+        return cls(controller_cfg.coarse_family, controller_cfg.refine_family)
 
 
 @dataclass
@@ -41,7 +54,7 @@ class TrialsOutcome:
     log_path: Path
     summary_md: Path
     summary_csv: Path
-    records: list[dict[str, Any]] = field(default_factory=list)
+    records: list[TrialRecord] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
     cancelled: bool = False
 
@@ -88,7 +101,7 @@ def run_trials(
             on_stage=on_stage, on_prediction=on_prediction,
         )  # fmt: skip
         batch = runner.run(options, progress)
-    records = read_trial_log(log_path, batch_id=options.batch_id)
+    records = read_trial_records(log_path, batch_id=options.batch_id)
     summary = summarise(records)
     md_path, csv_path = summary_paths(log_path, options.batch_id)
     heading = title or f"trials {options.batch_id}: {object_name}, profile {profile.name}"

@@ -4,7 +4,7 @@ back to P0), frame capture beside the motion, and the collection loop."""
 from app.control.collection.capture import CapturingSafeArm
 from app.control.collection.collect import CollectProgress, CollectResult, collect
 from app.control.collection.labels import StateRing, correction_matrix
-from app.control.collection.trajectories import FAMILIES, FAMILY_FIELDS, family_config, offset_to_pose
+from app.control.collection.trajectories import FAMILIES, FAMILY_FIELDS, Family, family_config, offset_to_pose
 
 __all__ = [
     "FAMILIES",
@@ -12,6 +12,7 @@ __all__ = [
     "CapturingSafeArm",
     "CollectProgress",
     "CollectResult",
+    "Family",
     "StateRing",
     "collect",
     "correction_matrix",

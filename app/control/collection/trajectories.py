@@ -24,6 +24,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -31,8 +32,43 @@ import numpy as np
 from app.errors import ConfigError, PlanningError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 
-FAMILIES = ("planar", "planar-rot", "cone", "cone-rot")
-FAMILY_FIELDS = {"planar": "planar", "planar-rot": "planar_rot", "cone": "cone", "cone-rot": "cone_rot"}
+
+class Family(StrEnum):
+    """A trajectory family; its value is the name profiles, datasets, model folders and the CLI use."""
+
+    PLANAR = "planar"
+    PLANAR_ROT = "planar-rot"
+    CONE = "cone"
+    CONE_ROT = "cone-rot"
+
+    @classmethod
+    def parse(cls, name: str) -> Family:
+        """The family of a name as typed (a profile, the command line); ConfigError naming the choices."""
+        try:
+            return cls(name)
+        except ValueError:
+            raise ConfigError(
+                f"unknown trajectory family {name!r}: choose one of {', '.join(FAMILIES)}"
+            ) from None
+
+    @property
+    def has_yaw(self) -> bool:
+        """The -rot families: the labels (and the model) carry a yaw about the tool axis."""
+        return self in (Family.PLANAR_ROT, Family.CONE_ROT)
+
+    @property
+    def is_cone(self) -> bool:
+        """Cone families start above P0 and approach it; planar ones stay at P0's height."""
+        return self in (Family.CONE, Family.CONE_ROT)
+
+    @property
+    def field(self) -> str:
+        """The ``[collect.<field>]`` section (and ``family_train.<field>``) of the family."""
+        return self.value.replace("-", "_")
+
+
+FAMILIES = tuple(f.value for f in Family)  # ("planar", "planar-rot", "cone", "cone-rot")
+FAMILY_FIELDS = {f.value: f.field for f in Family}
 _ON_BOUNDARY = 1e-9
 
 
@@ -83,9 +119,7 @@ class Region:
 
 def family_config(collect_cfg: Any, family: str) -> Any:
     """The ``[collect.<family>]`` section for a family name as typed on the command line."""
-    if family not in FAMILIES:
-        raise ConfigError(f"unknown trajectory family {family!r}: choose one of {', '.join(FAMILIES)}")
-    return getattr(collect_cfg, FAMILY_FIELDS[family])
+    return getattr(collect_cfg, Family.parse(family).field)
 
 
 def family_params(cfg: Any) -> dict[str, Any]:
@@ -94,9 +128,10 @@ def family_params(cfg: Any) -> dict[str, Any]:
 
 
 def region_of(family: str, cfg: Any) -> Region:
+    fam = Family.parse(family)
     half = cfg.side_m / 2.0
-    yaw = np.radians(getattr(cfg, "yaw_range_deg", 0.0)) if family.endswith("-rot") else 0.0
-    if family.startswith("cone"):
+    yaw = np.radians(getattr(cfg, "yaw_range_deg", 0.0)) if fam.has_yaw else 0.0
+    if fam.is_cone:
         return Region(half, 0.0, cfg.height_max_m, float(yaw))
     return Region(half, 0.0, 0.0, float(yaw))
 
@@ -210,17 +245,18 @@ def _stratified_yaws(yaw_max: float, strata: int, n: int, rng: np.random.Generat
 
 def pass_segments(family: str, cfg: Any, pass_index: int, seed: int, first_id: int) -> list[Segment]:
     """The capture segments of one pass over the family, ids from ``first_id``."""
+    fam = Family.parse(family)
     rot_speed = float(getattr(cfg, "rot_speed_radps", 0.5))
-    if family in ("planar", "planar-rot"):
+    if not fam.is_cone:
         xy = zigzag_waypoints(cfg.side_m, cfg.rows, pass_index)
-        if family == "planar":
+        if not fam.has_yaw:
             points = np.column_stack([xy, np.zeros(len(xy)), np.zeros(len(xy))])
         else:
             yaw_max = float(np.radians(cfg.yaw_range_deg))
             points = _add_yaw_wave(xy, yaw_max, cfg.yaw_sweep_m, _van_der_corput(pass_index + 1))
         pieces = list(itertools.pairwise(points))
     else:
-        starts = cone_starts(cfg, pass_index, seed, with_yaw=family == "cone-rot")
+        starts = cone_starts(cfg, pass_index, seed, with_yaw=fam.has_yaw)
         pieces = [(s, np.zeros(4)) for s in starts]
     return [
         Segment(first_id + i, a.copy(), b.copy(), float(cfg.speed_mps), rot_speed)
@@ -247,9 +283,10 @@ def iter_segments(family: str, cfg: Any, seed: int, from_id: int = 0) -> Iterato
 
 
 def family_config_check(family: str, cfg: Any) -> None:
-    if family.startswith("cone") and cfg.height_min_m > cfg.height_max_m:
+    fam = Family.parse(family)
+    if fam.is_cone and cfg.height_min_m > cfg.height_max_m:
         raise ConfigError(
-            f"collect.{FAMILY_FIELDS[family]}: height_min_m = {cfg.height_min_m} is above height_max_m = "
+            f"collect.{fam.field}: height_min_m = {cfg.height_min_m} is above height_max_m = "
             f"{cfg.height_max_m}; set height_min_m <= height_max_m"
         )
 

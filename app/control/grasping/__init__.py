@@ -3,7 +3,13 @@ the correction checks, measurement fusion, the twin scene of a trial and the gra
 
 from app.control.grasping.checks import ServoBox
 from app.control.grasping.controller import C2FResult, CoarseToFine, ring_capacity
-from app.control.grasping.models import PredictionEvent, StageModel, StageRecord, load_stage_model
+from app.control.grasping.models import (
+    FailureKind,
+    PredictionEvent,
+    StageModel,
+    StageRecord,
+    load_stage_model,
+)
 from app.control.grasping.scene import TwinScene, stage_errors
 from app.control.grasping.servo import ArmWithHistory
 from app.control.grasping.stages import stage_motion_cfg
@@ -14,6 +20,7 @@ __all__ = [
     "C2FResult",
     "CoarseToFine",
     "Confirm",
+    "FailureKind",
     "PredictionEvent",
     "ServoBox",
     "StageModel",

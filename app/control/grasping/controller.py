@@ -29,6 +29,7 @@ import numpy as np
 from app.control.grasping.checks import ServoBox
 from app.control.grasping.grasp import GraspStage
 from app.control.grasping.models import (
+    FailureKind,
     PredictionEvent,
     StageFailure,
     StageModel,
@@ -48,7 +49,7 @@ StageCallback = Callable[[str, StageRecord | None], None]
 @dataclass
 class C2FResult:
     outcome: str  # "success", "failure" or "cancelled"
-    failure_kind: str | None
+    failure_kind: FailureKind | None
     failure_reason: str | None
     stages: list[StageRecord] = field(default_factory=list)
     verdict: Verdict | None = None
@@ -61,17 +62,20 @@ class C2FResult:
     def stage(self, name: str) -> StageRecord | None:
         return next((s for s in self.stages if s.name == name), None)
 
+    def verdict_dict(self) -> dict[str, Any] | None:
+        """The verdict as the trial log keeps it (success, reason, verifier and its details)."""
+        if self.verdict is None:
+            return None
+        v = self.verdict
+        return {"success": v.success, "reason": v.reason, "verifier": v.verifier, **v.details}
+
     def to_dict(self) -> dict[str, Any]:
-        verdict = None
-        if self.verdict is not None:
-            v = self.verdict
-            verdict = {"success": v.success, "reason": v.reason, "verifier": v.verifier, **v.details}
         return {
             "outcome": self.outcome,
             "failure_kind": self.failure_kind,
             "failure_reason": self.failure_reason,
             "stages": [s.to_dict() for s in self.stages],
-            "verdict": verdict,
+            "verdict": self.verdict_dict(),
             "pregrasp_pose_in_base": self.pregrasp_pose_in_base,
         }
 
@@ -140,7 +144,7 @@ class CoarseToFine:
             if verdict.success:
                 result.outcome = "success"
             else:
-                result.failure_kind, result.failure_reason = "not_held", verdict.reason
+                result.failure_kind, result.failure_reason = FailureKind.NOT_HELD, verdict.reason
         except StageFailure as failure:
             self._fail(result, failure, grasping)
         finally:
@@ -180,7 +184,11 @@ class CoarseToFine:
         try:
             result.stages.append(self._run_stage("refine", servo.run))
         except StageFailure as failure:
-            if failure.kind != "timeout" or self.cfg.refine_on_limit != "grasp" or servo.estimate is None:
+            if (
+                failure.kind != FailureKind.TIMEOUT
+                or self.cfg.refine_on_limit != "grasp"
+                or servo.estimate is None
+            ):
                 raise
             log.warning("refinement limit reached; grasping anyway (controller.refine_on_limit = 'grasp')")
             result.stages.append(failure.record)  # type: ignore[attr-defined]
@@ -198,11 +206,11 @@ class CoarseToFine:
         record = getattr(failure, "record", None)
         if record is not None and record not in result.stages:
             result.stages.append(record)
-        result.outcome = "cancelled" if failure.kind == "cancelled" else "failure"
+        result.outcome = "cancelled" if failure.kind == FailureKind.CANCELLED else "failure"
         result.failure_kind, result.failure_reason = failure.kind, failure.reason
         if self.on_stage is not None and record is not None:
             self.on_stage(record.name, record)
-        if grasping and failure.kind != "cancelled" and result.pregrasp_pose_in_base:
+        if grasping and failure.kind != FailureKind.CANCELLED and result.pregrasp_pose_in_base:
             # open and rise, so the next attempt starts clear of the object
             pregrasp = np.array(result.pregrasp_pose_in_base)
             self.history.stop_now()

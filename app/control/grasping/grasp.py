@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.control.grasping.models import StageFailure, StageRecord, error_kind
+from app.control.grasping.models import FailureKind, StageFailure, StageRecord
 from app.control.grasping.servo import ArmWithHistory
 from app.control.grasping.stages import stage_motion_cfg
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, with_operator_confirm
@@ -28,6 +28,13 @@ log = logging.getLogger(__name__)
 
 HOLD_SAMPLE_CYCLES = 10  # sample the verifier every 20 ms at 500 Hz
 PLACE_CLEARANCE_M = 0.002  # put a held object down this far above where it was picked
+# a move of the grasp -> how it fails: it did not arrive (HardwareError), or it was refused
+MOVE_FAILURES = {
+    "descent": (FailureKind.DESCENT_BLOCKED, FailureKind.DESCENT_REFUSED),
+    "lift": (FailureKind.LIFT_BLOCKED, FailureKind.LIFT_REFUSED),
+    "place": (FailureKind.PLACE_BLOCKED, FailureKind.PLACE_REFUSED),
+    "retreat": (FailureKind.RETREAT_BLOCKED, FailureKind.RETREAT_REFUSED),
+}
 
 
 def shifted_z(pose: np.ndarray, dz_m: float) -> np.ndarray:
@@ -51,16 +58,18 @@ class GraspStage:
         self.motion = CartesianMotion(history.safe_arm, motion_cfg, cancel_event=cancel)
 
     def move(self, pose: np.ndarray, what: str) -> None:
-        """A blocking move; every way it can fail becomes the trial's failure reason."""
+        """A blocking move (``what``: a key of MOVE_FAILURES); every way it can fail becomes the trial's
+        failure reason."""
+        blocked, refused = MOVE_FAILURES[what]
         self.history.refresh()  # a gripper move may have advanced the clock since the last read
         try:
             result = self.motion.move_to(pose)
         except HardwareError as exc:
-            raise StageFailure(f"{what}_blocked", f"{what}: {exc}") from exc
+            raise StageFailure(blocked, f"{what}: {exc}") from exc
         except (SafetyError, PlanningError) as exc:
-            raise StageFailure(f"{what}_refused", f"{what}: {exc}") from exc
+            raise StageFailure(refused, f"{what}: {exc}") from exc
         if result.cancelled:
-            raise StageFailure("cancelled", f"{what}: cancelled by the operator")
+            raise StageFailure(FailureKind.CANCELLED, f"{what}: cancelled by the operator")
 
     def grasp(self, pregrasp_pose: np.ndarray, grasp_depth_m: float) -> tuple[StageRecord, Verdict]:
         """From the refined pre-grasp pose: descend, close, lift, verify. Raises StageFailure."""
@@ -80,14 +89,14 @@ class GraspStage:
             verdict = with_operator_confirm(self.hold_and_verify(), self.confirm)
         except AppError as exc:  # the gripper or the arm failed: the grasp fails with that reason
             self.history.stop_now()
-            failure = StageFailure(error_kind(exc), f"grasp: {exc}")
+            failure = StageFailure(FailureKind.of_error(exc), f"grasp: {exc}")
             self._close_record(record, failure, start_s)
             raise failure from exc
         except StageFailure as failure:
             self._close_record(record, failure, start_s)
             raise
         record.ok = verdict.success
-        record.end_reason = "verified" if verdict.success else "not_held"
+        record.end_reason = "verified" if verdict.success else FailureKind.NOT_HELD
         record.message = verdict.reason
         record.extra["verdict"] = {"verifier": verdict.verifier, **verdict.details}
         record.duration_s = self.clock.now() - start_s
@@ -107,7 +116,7 @@ class GraspStage:
         cycles = max(1, math.ceil(self.cfg.hold_s / safe_arm.period_s))
         for cycle in range(cycles):
             if self.cancel.is_set():
-                raise StageFailure("cancelled", "verification: cancelled by the operator")
+                raise StageFailure(FailureKind.CANCELLED, "verification: cancelled by the operator")
             if cycle % HOLD_SAMPLE_CYCLES == 0 or cycle == cycles - 1:
                 reason = self.verifier.check_now()
                 if reason is not None:
@@ -135,7 +144,7 @@ class GraspStage:
             log.warning("release failed: %s", failure.reason)
         except AppError as exc:  # e.g. the gripper did not open: recorded, the arm stopped
             self.history.stop_now()
-            record.end_reason, record.message = error_kind(exc), str(exc)
+            record.end_reason, record.message = FailureKind.of_error(exc), str(exc)
             log.warning("release failed: %s", exc)
         record.duration_s = self.clock.now() - start_s
         record.final_tcp_pose_in_base = self.history.tcp_pose().tolist()

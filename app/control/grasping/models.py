@@ -14,12 +14,23 @@ import math
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
 
+from app.control.collection import Family
 from app.control.grasping.checks import LabelRange, label_range_of_model
 from app.control.grasping.fusion import MeasurementNoise
+from app.errors import (
+    AppError,
+    ConfigError,
+    DatasetError,
+    HardwareError,
+    ModelError,
+    PlanningError,
+    SafetyError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -32,16 +43,79 @@ class CorrectionLike(Protocol):
 Predictor = Callable[[np.ndarray], CorrectionLike]
 
 
-def error_kind(exc: BaseException) -> str:
-    """``HardwareError`` -> ``hardware_error``: the failure kind of an error the devices raised."""
-    name = type(exc).__name__
-    return "".join("_" + c.lower() if c.isupper() and i else c.lower() for i, c in enumerate(name))
+class FailureKind(StrEnum):
+    """Why a trial failed: the machine key of a trial record's ``failure_kind`` (and of a failed stage's
+    ``end_reason``). One spelling per kind, snake case; the operator's sentence is the failure reason."""
+
+    CANCELLED = "cancelled"  # the operator stopped it (the outcome is "cancelled", not a failure)
+    TIMEOUT = "timeout"  # a visual stage did not finish within its timeout
+    STALE_FRAMES = "stale_frames"  # the camera delivered no fresh frame for controller.stale_timeout_s
+    BAD_PREDICTION = "bad_prediction"  # a correction outside the model's label range (or not finite)
+    OUTSIDE_BOX = "outside_box"  # a servo target outside the servo box around P0
+    NOT_HELD = "not_held"  # the grasp closed but the verifier found no object in the fingers
+    DESCENT_BLOCKED = "descent_blocked"  # a grasp move did not arrive (the fingers met something) ...
+    LIFT_BLOCKED = "lift_blocked"
+    PLACE_BLOCKED = "place_blocked"
+    RETREAT_BLOCKED = "retreat_blocked"
+    DESCENT_REFUSED = "descent_refused"  # ... or the safety filter / the planner refused it
+    LIFT_REFUSED = "lift_refused"
+    PLACE_REFUSED = "place_refused"
+    RETREAT_REFUSED = "retreat_refused"
+    HARDWARE_ERROR = "hardware_error"  # an error the devices raised (app.errors), by its class
+    SAFETY_ERROR = "safety_error"
+    PLANNING_ERROR = "planning_error"
+    CONFIG_ERROR = "config_error"
+    DATASET_ERROR = "dataset_error"
+    MODEL_ERROR = "model_error"
+    APP_ERROR = "app_error"  # any other AppError
+
+    @classmethod
+    def of_error(cls, exc: BaseException) -> FailureKind:
+        """``HardwareError`` -> ``hardware_error``: the kind of an error the devices or the motion core
+        raised (a subclass counts as its base in app.errors, e.g. a StaleFrameError as hardware_error)."""
+        for error_type, kind in _ERROR_KINDS:
+            if isinstance(exc, error_type):
+                return kind
+        return cls.APP_ERROR
+
+    @classmethod
+    def parse(cls, value: str) -> FailureKind:
+        """The kind of a stored value. Trial logs written before this enum existed spelled the errors the
+        runner caught by their class name ("HardwareError", "SafetyError", ...) while the stages wrote
+        "hardware_error": those old spellings read back as the one kind. ValueError for anything else."""
+        try:
+            return cls(value)
+        except ValueError:
+            if value in _LEGACY_KINDS:
+                return _LEGACY_KINDS[value]
+            raise ValueError(f"{value!r} is not a failure kind ({', '.join(cls)})") from None
+
+
+_ERROR_KINDS: tuple[tuple[type[AppError], FailureKind], ...] = (
+    (HardwareError, FailureKind.HARDWARE_ERROR),
+    (SafetyError, FailureKind.SAFETY_ERROR),
+    (PlanningError, FailureKind.PLANNING_ERROR),
+    (ConfigError, FailureKind.CONFIG_ERROR),
+    (DatasetError, FailureKind.DATASET_ERROR),
+    (ModelError, FailureKind.MODEL_ERROR),
+)
+# Old trial logs: the runner wrote type(exc).__name__ for an error outside the stages ("HardwareError"
+# where a stage wrote "hardware_error"); those spellings read back as today's kind.
+_LEGACY_KINDS: dict[str, FailureKind] = {
+    "HardwareError": FailureKind.HARDWARE_ERROR,
+    "SafetyError": FailureKind.SAFETY_ERROR,
+    "PlanningError": FailureKind.PLANNING_ERROR,
+    "ConfigError": FailureKind.CONFIG_ERROR,
+    "DatasetError": FailureKind.DATASET_ERROR,
+    "ModelError": FailureKind.MODEL_ERROR,
+    "AppError": FailureKind.APP_ERROR,
+}
 
 
 class StageFailure(Exception):
-    """A stage ended the trial: ``kind`` is a short machine key, ``reason`` the operator's sentence."""
+    """A stage ended the trial: ``kind`` is the machine key, ``reason`` the operator's sentence."""
 
-    def __init__(self, kind: str, reason: str, immediate_stop: bool = False) -> None:
+    def __init__(self, kind: FailureKind, reason: str, immediate_stop: bool = False) -> None:
         super().__init__(reason)
         self.kind = kind
         self.reason = reason
@@ -50,16 +124,19 @@ class StageFailure(Exception):
 
 @dataclass
 class StageModel:
-    family: str
+    family: Family  # a family name (str) is taken too
     predict: Predictor
     label_range: LabelRange  # margins included: a correction outside stops the trial
     noise: MeasurementNoise
     model_dir: str = ""
     weights_sha256: str = ""
 
+    def __post_init__(self) -> None:
+        self.family = Family.parse(self.family)
+
     @property
     def with_yaw(self) -> bool:
-        return self.family.endswith("-rot")
+        return self.family.has_yaw
 
     def info(self) -> dict[str, Any]:
         return {

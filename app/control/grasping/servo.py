@@ -26,7 +26,7 @@ from app.config.schema import MotionConfig, SafetyConfig
 from app.control.collection import CapturingSafeArm, StateRing, correction_matrix
 from app.control.grasping.checks import ServoBox, check_correction
 from app.control.grasping.fusion import TargetEstimator
-from app.control.grasping.models import PredictionEvent, StageFailure, StageModel, StageRecord, error_kind
+from app.control.grasping.models import FailureKind, PredictionEvent, StageFailure, StageModel, StageRecord
 from app.control.motion import SafetyFilter, ServoStream
 from app.errors import AppError, HardwareError
 from app.geometry import apply_relative
@@ -146,8 +146,9 @@ class VisualServo:
             raise
         except AppError as exc:  # the arm, camera or model failed mid-stage: keep the stage's record
             ctx.history.stop_now()
-            self._finish(start_s, ok=False, end_reason=error_kind(exc), message=str(exc))
-            failure = StageFailure(error_kind(exc), f"{self.policy.name}: {exc}", immediate_stop=True)
+            kind = FailureKind.of_error(exc)
+            self._finish(start_s, ok=False, end_reason=kind, message=str(exc))
+            failure = StageFailure(kind, f"{self.policy.name}: {exc}", immediate_stop=True)
             failure.record = record  # type: ignore[attr-defined]
             raise failure from exc
         except BaseException:
@@ -163,11 +164,11 @@ class VisualServo:
         last_seq = None if first is None else first.seq
         while True:
             if ctx.cancel.is_set():
-                raise StageFailure("cancelled", f"{self.policy.name}: cancelled by the operator")
+                raise StageFailure(FailureKind.CANCELLED, f"{self.policy.name}: cancelled by the operator")
             now = ctx.clock.now()
             if now - start_s > self.timeout_s:
                 raise StageFailure(
-                    "timeout", f"{self.policy.name} did not finish within {self.timeout_s:.1f} s "
+                    FailureKind.TIMEOUT, f"{self.policy.name} did not finish within {self.timeout_s:.1f} s "
                     f"({self.record.predictions} predictions): the object may be outside the trained region",
                 )  # fmt: skip
             frame = ctx.camera.latest()
@@ -195,7 +196,7 @@ class VisualServo:
             self.stream.stop()  # brake to rest and hold
         if now_s - since_s > self.ctx.stale_timeout_s:
             raise StageFailure(
-                "stale_frames", f"{why} for {now_s - since_s:.2f} s (controller.stale_timeout_s = "
+                FailureKind.STALE_FRAMES, f"{why} for {now_s - since_s:.2f} s (controller.stale_timeout_s = "
                 f"{self.ctx.stale_timeout_s} s): check the camera connection and its frame rate",
             )  # fmt: skip
         self.ctx.clock.sleep(self.ctx.history.safe_arm.period_s)
@@ -210,7 +211,9 @@ class VisualServo:
         record.last_t_xyz_m, record.last_q_wxyz = t.tolist(), q.tolist()
         reason = check_correction(t, q, self.model.label_range)
         if reason is not None:
-            raise StageFailure("bad_prediction", f"{self.policy.name}: {reason}", immediate_stop=True)
+            raise StageFailure(
+                FailureKind.BAD_PREDICTION, f"{self.policy.name}: {reason}", immediate_stop=True
+            )
         pose = ctx.history.pose_at(frame.timestamp_s)
         if pose is None:
             log.debug("frame %d is older than the state ring: skipped", frame.seq)
@@ -220,7 +223,7 @@ class VisualServo:
         target = self.policy.command(self.estimate, self.start_pose)
         outside = ctx.box.why_outside(target)
         if outside is not None:
-            raise StageFailure("outside_box", f"{self.policy.name}: {outside}", immediate_stop=True)
+            raise StageFailure(FailureKind.OUTSIDE_BOX, f"{self.policy.name}: {outside}", immediate_stop=True)
         self.stream.set_target(target)
         record.final_target_in_base = target.tolist()
         if ctx.on_prediction is not None:

@@ -1,7 +1,18 @@
-"""Trials: the batch runner (placing, one coarse-to-fine attempt, the verdict) and the crash-safe
-trial log with its summary."""
+"""Trials: the batch runner (placing, one coarse-to-fine attempt, the verdict), the trial record (one
+log line, typed and checked when read back) and the crash-safe trial log with its summary."""
 
-from app.control.trials.log import TrialLog, read_trial_log, summarise
+from app.control.trials.log import TrialLog, read_trial_log, read_trial_records, summarise
+from app.control.trials.record import TrialRecord, TrialStage
 from app.control.trials.runner import TrialOptions, TrialProgress, TrialRunner
 
-__all__ = ["TrialLog", "TrialOptions", "TrialProgress", "TrialRunner", "read_trial_log", "summarise"]
+__all__ = [
+    "TrialLog",
+    "TrialOptions",
+    "TrialProgress",
+    "TrialRecord",
+    "TrialRunner",
+    "TrialStage",
+    "read_trial_log",
+    "read_trial_records",
+    "summarise",
+]

@@ -2,8 +2,10 @@
 
 The file is opened with ``O_APPEND``; each record is serialised first and written with a single
 ``os.write`` of the whole line, then fsynced. A kill can at most leave the line in progress incomplete:
-every line before it is complete and parseable, and :func:`read_trial_log` skips a torn last line.
-Several batches may share one log; each line carries its batch id.
+every line before it is complete and parseable, and the readers skip a torn last line.
+Several batches may share one log; each line carries its batch id. A line is one
+:class:`~app.control.trials.record.TrialRecord`: :func:`read_trial_records` reads them back checked,
+:func:`read_trial_log` the lines' JSON objects as they are (for tools and tests).
 
 The batch summary (success rate with its Wilson 95 % interval, per-stage errors) is computed from the
 records, so the summary printed by ``trials --json`` and one recomputed from the log always agree.
@@ -17,17 +19,17 @@ import json
 import logging
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.control.trials.record import TrialRecord, TrialStage
 from app.errors import DatasetError
 
 log = logging.getLogger(__name__)
 
-TRIAL_RECORD_FORMAT = "c2f-trial/1"
 Z_95 = 1.959963984540054  # two-sided 95 % normal quantile
 
 
@@ -83,10 +85,10 @@ class TrialLog:
                 )
                 os.write(self._fd, b"\n")
 
-    def append(self, record: dict[str, Any]) -> None:
+    def append(self, record: TrialRecord) -> None:
         if self._fd is None:
             raise DatasetError(f"trial log {self.path} is closed: open it again to append")
-        data = encode_record(record)
+        data = encode_record(record.to_json())
         written = os.write(self._fd, data)  # one write: a crash tears at most this line
         if written != len(data):
             raise DatasetError(
@@ -106,23 +108,39 @@ class TrialLog:
         self.close()
 
 
-def read_trial_log(path: str | os.PathLike, batch_id: str | None = None) -> list[dict[str, Any]]:
-    """Every complete record (optionally of one batch); a torn or blank line is skipped with a warning."""
+def _json_lines(path: str | os.PathLike) -> Iterator[tuple[int, Any]]:
+    """(line number, parsed JSON) of every complete line; a torn or blank line is skipped (a warning)."""
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"trial log {path} does not exist: run `python -m app trials` first")
-    records = []
     for number, raw in enumerate(path.read_bytes().split(b"\n"), start=1):
         if not raw.strip():
             continue
         try:
-            record = json.loads(raw)
+            yield number, json.loads(raw)
         except ValueError:
             log.warning("%s line %d is incomplete (an interrupted write); skipped", path, number)
-            continue
-        if batch_id is None or record.get("batch_id") == batch_id:
-            records.append(record)
-    return records
+
+
+def _of_batch(line: Any, batch_id: str | None) -> bool:
+    return batch_id is None or (
+        isinstance(line, dict) and "batch_id" in line and line["batch_id"] == batch_id
+    )
+
+
+def read_trial_log(path: str | os.PathLike, batch_id: str | None = None) -> list[dict[str, Any]]:
+    """Every complete line's JSON object as written (optionally of one batch), unchecked."""
+    return [line for _, line in _json_lines(path) if _of_batch(line, batch_id)]
+
+
+def read_trial_records(path: str | os.PathLike, batch_id: str | None = None) -> list[TrialRecord]:
+    """Every complete record (optionally of one batch: the other batches' lines are not checked), each
+    checked; DatasetError naming the file, the line and the field of a malformed one."""
+    return [
+        TrialRecord.from_json(line, f"trial log {path} line {number}")
+        for number, line in _json_lines(path)
+        if _of_batch(line, batch_id)
+    ]
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z_95) -> tuple[float, float]:
@@ -157,27 +175,31 @@ def _stats_deg(values_rad: Iterable[float | None]) -> dict[str, float | None]:
     return _stats(values_rad, "deg", lambda v: np.degrees(np.abs(v)))  # the size of a signed yaw error
 
 
-def _stage_error(record: dict[str, Any], stage: str, key: str = "planar_error_m") -> float | None:
-    for s in record.get("stages", []):
-        if s.get("name") == stage:
-            return s.get(key)
-    return None
+def _planar_error(record: TrialRecord, stage: str) -> float | None:
+    s = record.stage(stage)
+    return None if s is None else s.planar_error_m
 
 
-def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def _yaw_error(record: TrialRecord, stage: str) -> float | None:
+    s = record.stage(stage)
+    return None if s is None else s.yaw_error_rad
+
+
+def summarise(records: Sequence[TrialRecord]) -> dict[str, Any]:
     """Success rate, Wilson 95 % interval, failure reasons and per-stage planar errors (mm).
 
     A cancelled trial (the operator stopped it) is no attempt: it is counted apart, not as a failure.
+    Failures count by kind (one spelling each: an old log's "HardwareError" reads as hardware_error).
     """
-    cancelled = sum(1 for r in records if r.get("outcome") == "cancelled")
-    records = [r for r in records if r.get("outcome") != "cancelled"]
+    cancelled = sum(1 for r in records if r.outcome == "cancelled")
+    records = [r for r in records if r.outcome != "cancelled"]
     n = len(records)
-    successes = sum(1 for r in records if r.get("outcome") == "success")
+    successes = sum(1 for r in records if r.outcome == "success")
     lo, hi = wilson_interval(successes, n)
     reasons: dict[str, int] = {}
     for r in records:
-        if r.get("outcome") != "success":
-            key = r.get("failure_kind") or "unknown"
+        if r.outcome != "success":
+            key = "unknown" if r.failure_kind is None else r.failure_kind.value
             reasons[key] = reasons.get(key, 0) + 1
     return {
         "trials": n,
@@ -186,9 +208,9 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "ci95": [lo, hi],
         "failures": reasons,
         "cancelled": cancelled,
-        "planar_error_after_coarse": _stats_mm(_stage_error(r, "coarse") for r in records),
-        "planar_error_after_refine": _stats_mm(_stage_error(r, "refine") for r in records),
-        "yaw_error_after_refine": _stats_deg(_stage_error(r, "refine", "yaw_error_rad") for r in records),
+        "planar_error_after_coarse": _stats_mm(_planar_error(r, "coarse") for r in records),
+        "planar_error_after_refine": _stats_mm(_planar_error(r, "refine") for r in records),
+        "yaw_error_after_refine": _stats_deg(_yaw_error(r, "refine") for r in records),
     }
 
 
@@ -232,17 +254,21 @@ def summary_markdown(summary: dict[str, Any], title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _error_mm(stages: dict[str, dict[str, Any]], stage: str) -> str:
-    value = stages.get(stage, {}).get("planar_error_m")
+def _error_mm(stage: TrialStage | None) -> str:
+    value = None if stage is None else stage.planar_error_m
     return "" if value is None else f"{value * 1e3:.3f}"
 
 
-def _yaw_deg(stages: dict[str, dict[str, Any]], stage: str) -> str:
-    value = stages.get(stage, {}).get("yaw_error_rad")
+def _yaw_deg(stage: TrialStage | None) -> str:
+    value = None if stage is None else stage.yaw_error_rad
     return "" if value is None else f"{math.degrees(value):.3f}"
 
 
-def records_csv(records: Sequence[dict[str, Any]]) -> str:
+def _frames(stage: TrialStage | None) -> int | str:
+    return "" if stage is None else stage.predictions
+
+
+def records_csv(records: Sequence[TrialRecord]) -> str:
     """One CSV row per trial: the columns a spreadsheet needs to redo the summary."""
     out = io.StringIO()
     writer = csv.writer(out)
@@ -252,11 +278,10 @@ def records_csv(records: Sequence[dict[str, Any]]) -> str:
          "refine_frames"]
     )  # fmt: skip
     for r in records:
-        stages = {s.get("name"): s for s in r.get("stages", [])}
+        coarse, refine = r.stage("coarse"), r.stage("refine")
         writer.writerow([
-            r.get("trial_id"), r.get("batch_id"), r.get("outcome"), r.get("failure_kind") or "",
-            r.get("failure_reason") or "", _fmt(r.get("duration_s"), 3),
-            _error_mm(stages, "coarse"), _error_mm(stages, "refine"), _yaw_deg(stages, "refine"),
-            stages.get("coarse", {}).get("predictions", ""), stages.get("refine", {}).get("predictions", ""),
+            r.trial_id, r.batch_id, r.outcome, r.failure_kind or "", r.failure_reason or "",
+            _fmt(r.duration_s, 3), _error_mm(coarse), _error_mm(refine), _yaw_deg(refine),
+            _frames(coarse), _frames(refine),
         ])  # fmt: skip
     return out.getvalue()

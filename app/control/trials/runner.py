@@ -4,8 +4,9 @@ Each trial: open the gripper, move to a start pose ``trials.start_height_m`` abo
 offset (+- ``trials.start_offset_m`` in x and y); on the twin place the object anew (+-
 ``trials.object_offset_m`` from its taught place, and a yaw within +- ``yaw_range_deg``); then coarse ->
 refine -> grasp -> release (:class:`~app.control.grasping.controller.CoarseToFine`) -> return to the start
-pose. The record (:mod:`app.control.trials.log`) is on disk before the next trial begins. Trial ``i`` of
-a batch draws its randomness from ``(seed, i)`` alone, so any trial can be re-run by itself.
+pose. The record (a :class:`~app.control.trials.record.TrialRecord`, :mod:`app.control.trials.log`) is
+on disk before the next trial begins. Trial ``i`` of a batch draws its randomness from ``(seed, i)``
+alone, so any trial can be re-run by itself.
 
 On the twin the planar error of each stage is measured against the true P0 of the placed object (P0
 moved with the object); on the real cell it is unknown (null).
@@ -29,6 +30,7 @@ from app.control.grasping import (
     C2FResult,
     CoarseToFine,
     Confirm,
+    FailureKind,
     PredictionEvent,
     ServoBox,
     StageModel,
@@ -40,7 +42,8 @@ from app.control.grasping import (
 )
 from app.control.motion import CartesianMotion
 from app.control.p0 import P0
-from app.control.trials.log import TRIAL_RECORD_FORMAT, TrialLog, summarise
+from app.control.trials.log import TrialLog, summarise
+from app.control.trials.record import TrialRecord, TrialStage
 from app.errors import AppError
 
 log = logging.getLogger(__name__)
@@ -67,7 +70,7 @@ class TrialProgress:
     index: int  # 0-based, the trial just finished
     n: int
     outcome: str
-    failure_kind: str | None
+    failure_kind: FailureKind | None
     successes: int
     planar_error_m: dict[str, float | None]
 
@@ -75,7 +78,7 @@ class TrialProgress:
 @dataclass
 class BatchResult:
     batch_id: str
-    records: list[dict[str, Any]] = field(default_factory=list)
+    records: list[TrialRecord] = field(default_factory=list)
     cancelled: bool = False
 
     def summary(self) -> dict[str, Any]:
@@ -116,15 +119,15 @@ class TrialRunner:
                 break
             record = self.run_one(index, options)
             batch.records.append(record)
-            if record["outcome"] == "cancelled":
+            if record.outcome == "cancelled":
                 batch.cancelled = True
             if progress_cb is not None:
                 progress_cb(self._progress(index, options.n, batch.records))
-            if record.get("abort_batch"):
-                raise AppError(f"trial {record['trial_id']} stopped the batch: {record['failure_reason']}")
+            if record.abort_batch:
+                raise AppError(f"trial {record.trial_id} stopped the batch: {record.failure_reason}")
         return batch
 
-    def run_one(self, index: int, options: TrialOptions) -> dict[str, Any]:
+    def run_one(self, index: int, options: TrialOptions) -> TrialRecord:
         """One trial, logged before it returns (a failure is a record, not an exception)."""
         rng = np.random.default_rng([options.seed, index])
         t = self.profile.trials
@@ -140,22 +143,21 @@ class TrialRunner:
             self.cell.clock.sleep(PLACE_SETTLE_S)
             self.history.refresh()
         self.history.reset_excursion()
-        result, error = self._attempt(options)
+        result = self._attempt(options)
         returned = self._return(start_pose, result)
-        record = self._record(index, options, start_pose, start_offset, placement, result, error)
-        record["started_utc"] = started_utc
-        record["return_ok"] = returned
-        record["duration_s"] = self.cell.clock.now() - cell_start
-        record["wall_s"] = time.monotonic() - wall_start
+        record = self._record(
+            index, options, start_pose, start_offset, placement, result,
+            started_utc=started_utc, returned=returned, cell_start=cell_start, wall_start=wall_start,
+        )  # fmt: skip
         if self.log is not None:  # None: a runner used only for its moves
             self.log.append(record)
         log.info(
-            "trial %d/%d: %s%s", index + 1, options.n, record["outcome"],
-            f" ({record['failure_kind']}: {record['failure_reason']})" if record["failure_kind"] else "",
+            "trial %d/%d: %s%s", index + 1, options.n, record.outcome,
+            f" ({record.failure_kind}: {record.failure_reason})" if record.failure_kind else "",
         )  # fmt: skip
         return record
 
-    def _attempt(self, options: TrialOptions) -> tuple[C2FResult, AppError | None]:
+    def _attempt(self, options: TrialOptions) -> C2FResult:
         controller = CoarseToFine(
             self.cell, self.profile, self.p0, self.coarse, self.refine if options.refine else None,
             history=self.history, fusion=options.fusion, confirm=self.confirm,
@@ -163,11 +165,11 @@ class TrialRunner:
             on_stage=self.on_stage, on_prediction=self.on_prediction,
         )  # fmt: skip
         try:
-            return controller.run(), None
+            return controller.run()
         except AppError as exc:  # the arm or the motion core failed, not the grasp: the arm is stopped
             log.error("trial error: %s", exc)
-            kind = type(exc).__name__
-            return C2FResult("failure", kind, str(exc)), exc
+            # the kind as the stages spell it (older logs wrote the class name here: "HardwareError")
+            return C2FResult("failure", FailureKind.of_error(exc), str(exc))
 
     def _return(self, start_pose: np.ndarray, result: C2FResult) -> bool:
         if result.outcome == "cancelled" or self.cancel.is_set():
@@ -201,57 +203,63 @@ class TrialRunner:
 
     def _record(
         self, index: int, options: TrialOptions, start_pose: np.ndarray, start_offset: np.ndarray,
-        placement: dict[str, Any] | None, result: C2FResult, error: AppError | None,
-    ) -> dict[str, Any]:  # fmt: skip
+        placement: dict[str, Any] | None, result: C2FResult, *, started_utc: str, returned: bool,
+        cell_start: float, wall_start: float,
+    ) -> TrialRecord:  # fmt: skip
+        """The trial's record, timed up to now (cell clock and wall clock)."""
         true_p0 = None if placement is None else np.array(placement["true_p0_pose_in_base"])
-        body = result.to_dict()
-        for stage in body["stages"]:
-            stage.update(stage_errors(stage, true_p0))
+        stages = [TrialStage.of(s, stage_errors(s.to_dict(), true_p0)) for s in result.stages]
         arm_ok = self.cell.arm.read_state().motion_allowed
-        return {
-            "format": TRIAL_RECORD_FORMAT,
-            "batch_id": options.batch_id,
-            "trial_id": f"{options.batch_id}-{index:04d}",
-            "index": index,
-            "n": options.n,
-            "time_utc": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
-            "cell_kind": self.cell.kind,
-            "profile": {
+        return TrialRecord(
+            batch_id=options.batch_id,
+            trial_id=f"{options.batch_id}-{index:04d}",
+            index=index,
+            n=options.n,
+            time_utc=dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
+            cell_kind=self.cell.kind,
+            profile={
                 "name": self.profile.name,
                 "hash": self.profile.source_hash,
                 "path": self.profile.source_path,
             },
-            "object": self.p0.object_name,
-            "p0": {
+            object_name=self.p0.object_name,
+            p0={
                 "pose_in_base": list(self.p0.pose_in_base),
                 "taught_at": self.p0.taught_at,
                 "grasp_depth_m": self.p0.grasp_depth_m,
             },
-            "models": {
+            models={
                 "coarse": self.coarse.info(),
                 "refine": self.refine.info() if options.refine and self.refine else None,
             },
-            "fusion": options.fusion,
-            "refine_enabled": options.refine and self.refine is not None,
-            "seed": options.seed,
-            "trial_seed": [options.seed, index],
-            "yaw_range_deg": options.yaw_range_deg,
-            "start_pose_in_base": start_pose.tolist(),
-            "start_offset_m": start_offset.tolist(),
-            "placement": placement,
-            **body,
-            "tcp_range_m": {"lo": self.history.tcp_lo_m.tolist(), "hi": self.history.tcp_hi_m.tolist()},
-            "servo_box_m": ServoBox.around_p0(
+            fusion=options.fusion,
+            refine_enabled=options.refine and self.refine is not None,
+            seed=options.seed,
+            trial_seed=[options.seed, index],
+            yaw_range_deg=options.yaw_range_deg,
+            start_pose_in_base=start_pose.tolist(),
+            start_offset_m=start_offset.tolist(),
+            placement=placement,
+            outcome=result.outcome,
+            failure_kind=result.failure_kind,
+            failure_reason=result.failure_reason,
+            stages=stages,
+            verdict=result.verdict_dict(),
+            pregrasp_pose_in_base=result.pregrasp_pose_in_base,
+            tcp_range_m={"lo": self.history.tcp_lo_m.tolist(), "hi": self.history.tcp_hi_m.tolist()},
+            servo_box_m=ServoBox.around_p0(
                 self.p0.pose, self.profile.controller, self.profile.safety
             ).to_dict(),
-            "abort_batch": not arm_ok,  # a protective stop, a lost connection: no further trial can run
-        }
+            abort_batch=not arm_ok,  # a protective stop, a lost connection: no further trial can run
+            started_utc=started_utc,
+            return_ok=returned,
+            duration_s=self.cell.clock.now() - cell_start,
+            wall_s=time.monotonic() - wall_start,
+        )
 
     @staticmethod
-    def _progress(index: int, n: int, records: list[dict[str, Any]]) -> TrialProgress:
+    def _progress(index: int, n: int, records: list[TrialRecord]) -> TrialProgress:
         last = records[-1]
-        errors = {
-            s["name"]: s.get("planar_error_m") for s in last["stages"] if s["name"] in ("coarse", "refine")
-        }
-        successes = sum(1 for r in records if r["outcome"] == "success")
-        return TrialProgress(index, n, last["outcome"], last["failure_kind"], successes, errors)
+        errors = {s.name: s.planar_error_m for s in last.stages if s.name in ("coarse", "refine")}
+        successes = sum(1 for r in records if r.outcome == "success")
+        return TrialProgress(index, n, last.outcome, last.failure_kind, successes, errors)

@@ -7,7 +7,7 @@ error after each stage and the duration. The Trials pane's table uses the same c
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 from textual.app import ComposeResult
 from textual.binding import Binding
@@ -17,25 +17,28 @@ from textual.widgets import DataTable, Label
 
 from app.errors import AppError
 
+if TYPE_CHECKING:
+    from app.control.trials import TrialRecord
+
 MAX_ROWS = 500
 COLUMNS = ("#", "outcome", "failure", "reason", "coarse mm", "refine mm", "time s")
 REASON_CHARS = 60
 
 
-def _stage_mm(record: dict[str, Any], name: str) -> str:
-    for stage in record.get("stages", []):
-        if stage.get("name") == name and stage.get("planar_error_m") is not None:
-            return f"{stage['planar_error_m'] * 1e3:.1f}"
+def _stage_mm(record: TrialRecord, name: str) -> str:
+    for stage in record.stages:
+        if stage.name == name and stage.planar_error_m is not None:
+            return f"{stage.planar_error_m * 1e3:.1f}"
     return "-"
 
 
-def trial_row(record: dict[str, Any]) -> tuple[str, ...]:
+def trial_row(record: TrialRecord) -> tuple[str, ...]:
     """A trial log record as the cells of ``COLUMNS``."""
-    duration = record.get("duration_s")
-    number = str(record.get("index", 0) + 1)
-    outcome = str(record.get("outcome", "?"))
-    failure = str(record.get("failure_kind") or "")
-    reason = (record.get("failure_reason") or "")[:REASON_CHARS]
+    duration = record.duration_s
+    number = str(record.index + 1)
+    outcome = record.outcome
+    failure = str(record.failure_kind or "")
+    reason = (record.failure_reason or "")[:REASON_CHARS]
     seconds = "-" if duration is None else f"{duration:.1f}"
     return number, outcome, failure, reason, _stage_mm(record, "coarse"), _stage_mm(record, "refine"), seconds
 
@@ -61,13 +64,13 @@ class LogViewer(ModalScreen[None]):
             yield DataTable(id="log-table", cursor_type="row", zebra_stripes=True)
 
     def on_mount(self) -> None:
-        from app.control.trials.log import read_trial_log
+        from app.control.trials import read_trial_records
 
         title = self.query_one("#log-title", Label)
         table = self.query_one("#log-table", DataTable)
         table.add_columns("batch", *COLUMNS)
         try:
-            records = read_trial_log(self.path)
+            records = read_trial_records(self.path)
         except AppError as exc:
             title.update(f"{exc} (escape closes)")
             return
@@ -76,7 +79,7 @@ class LogViewer(ModalScreen[None]):
         else:
             title.update(f"{self.path}: {len(records)} trials (escape closes)")
         for record in records[-MAX_ROWS:]:
-            table.add_row(str(record.get("batch_id", "")), *trial_row(record))
+            table.add_row(record.batch_id, *trial_row(record))
         table.move_cursor(row=table.row_count - 1)
         table.focus()
 

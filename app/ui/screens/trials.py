@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.text import Text
 from textual.app import ComposeResult
@@ -20,6 +20,9 @@ from app.ui.screens.log_view import COLUMNS, LogViewer, trial_row
 from app.ui.trials_flow import planned_models, run_trials, trial_log_path
 from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import PathPlot
+
+if TYPE_CHECKING:
+    from app.control.trials import TrialRecord
 
 MODELS_REFRESH_S = 2.0
 
@@ -172,7 +175,7 @@ class TrialsPane(Pane):
             self.query_one("#trials-plot", PathPlot).show_path(s.path_xyz(), self._p0_pose)
         self._show_records(job.history)
 
-    def _show_records(self, records: list[dict[str, Any]]) -> None:
+    def _show_records(self, records: list[TrialRecord]) -> None:
         if len(records) == self._rows_shown:
             return
         from app.control.trials.log import summarise
