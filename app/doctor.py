@@ -84,11 +84,12 @@ def run_doctor(profile: Any, move: bool = False, camera_window_s: float = CAMERA
     if profile.kind == "sim":
         cell = open_cell(profile)
         try:
-            checks = [DeviceCheck(name, f"twin {name}", reachable=True) for name in REAL_DEVICES]
-            return diagnose_cell(cell, profile, move, checks, camera_window_s)
+            twin_checks = [DeviceCheck(name, f"twin {name}", reachable=True) for name in REAL_DEVICES]
+            return diagnose_cell(cell, profile, move, twin_checks, camera_window_s)
         finally:
             cell.close()
-    checks, devices = [], {"clock": MonotonicClock()}
+    checks = []
+    devices: dict[str, Any] = {"clock": MonotonicClock()}
     for name in REAL_DEVICES:
         check = DeviceCheck(name, device_address(profile, name))
         checks.append(check)

@@ -10,6 +10,7 @@ import numpy as np
 
 from app.cli.output import add_common, emit
 from app.config import load_profile
+from app.errors import HardwareError
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,10 @@ def run_snapshot(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     cell = build_twin_cell(profile)
     try:
-        image = cell.camera.latest().image
+        frame = cell.camera.latest()
+        if frame is None:
+            raise HardwareError("the twin camera produced no frame: run `python -m app sim check`")
+        image = frame.image
     finally:
         cell.close()
     if not cv2.imwrite(args.out, np.ascontiguousarray(image[:, :, ::-1])):

@@ -46,9 +46,9 @@ def run(args: argparse.Namespace) -> int:
     console_handlers = [h for h in root.handlers if isinstance(h, logging.StreamHandler)]
     for handler in console_handlers:  # stderr would scribble over the UI
         root.removeHandler(handler)
-    handler = BufferLogHandler(level=root.level or logging.INFO)
+    buffer = BufferLogHandler(level=root.level or logging.INFO)
     try:
-        code = OperatorApp(session, handler).run()
+        code = OperatorApp(session, buffer).run()
     finally:
         session.shutdown()
         for h in console_handlers:

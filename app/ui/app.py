@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 from textual import events
 from textual.app import App, ComposeResult, SystemCommand
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer, TabbedContent, TabPane
@@ -62,7 +62,7 @@ class OperatorApp(App[int]):
     TabbedContent { height: 1fr; }
     TabPane { padding: 0; }
     """
-    BINDINGS: ClassVar[list[Binding]] = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         # on_event takes the stop keys first; the bindings put them in the footer and the key map
         Binding(STOP_KEYS[0], "stop", "STOP", priority=True, key_display="space"),
         Binding(STOP_KEYS[1], "stop", "STOP", priority=True, show=False),
@@ -172,7 +172,7 @@ class OperatorApp(App[int]):
     def _refresh_from_session(self) -> None:
         s = self.session
         self.query_one("#status", StatusHeader).show(s.profile, s.links(), s.snapshot(), s.jobs.last())
-        self.pane("logs").add_lines(self.log_handler.drain())
+        self.query_one("#pane-logs", LogsPane).add_lines(self.log_handler.drain())
         if s.connected:
             self.pane(self.active_pane_id).poll()
 
@@ -283,7 +283,7 @@ class OperatorApp(App[int]):
 
     def action_step(self, delta: int) -> None:
         self.session.change_step(delta)
-        self.pane("cell").show_step()
+        self.query_one("#pane-cell", CellPane).show_step()
 
     def action_gripper(self, open_fingers: bool) -> None:
         name = "gripper open" if open_fingers else "gripper close"
@@ -305,31 +305,31 @@ class OperatorApp(App[int]):
         )
 
     def action_save_p0(self) -> None:
-        self.pane("teach").save(from_object=False)
+        self.query_one("#pane-teach", TeachPane).save(from_object=False)
 
     def action_p0_from_object(self) -> None:
-        self.pane("teach").save(from_object=True)
+        self.query_one("#pane-teach", TeachPane).save(from_object=True)
 
     def action_collect_start(self) -> None:
-        self.pane("collect").start()
+        self.query_one("#pane-collect", CollectPane).start()
 
     def action_collect_resume(self) -> None:
-        self.pane("collect").resume()
+        self.query_one("#pane-collect", CollectPane).resume()
 
     def action_collect_check(self) -> None:
-        self.pane("collect").check()
+        self.query_one("#pane-collect", CollectPane).check()
 
     def action_train_start(self) -> None:
-        self.pane("train").start()
+        self.query_one("#pane-train", TrainPane).start()
 
     def action_trial_one(self) -> None:
-        self.pane("trials").start(batch=False)
+        self.query_one("#pane-trials", TrialsPane).start(batch=False)
 
     def action_trial_batch(self) -> None:
-        self.pane("trials").start(batch=True)
+        self.query_one("#pane-trials", TrialsPane).start(batch=True)
 
     def action_trial_log(self) -> None:
-        self.pane("trials").open_log()
+        self.query_one("#pane-trials", TrialsPane).open_log()
 
     async def action_quit(self) -> None:
         """Stop jobs, stop the arm, close camera, gripper and arm, then exit."""

@@ -50,13 +50,14 @@ class FrameRelay:
             ok = self._cond.wait_for(
                 lambda: self._closed or (self._latest is not None and self._latest.seq > seq), timeout_s
             )
-        if not ok or self._closed:
+        latest = self._latest
+        if not ok or self._closed or latest is None:
             why = f" ({self.error})" if self.error else ""
             raise HardwareError(
                 f"no camera frame newer than #{seq} within {timeout_s:.2f} s{why}: the camera is closed or "
                 "the CPU cannot keep up; check camera.fps and the machine load"
             )
-        return self._latest
+        return latest
 
     def close(self) -> None:
         with self._cond:

@@ -206,6 +206,7 @@ class Session:
         self.cell  # noqa: B018 - raises HardwareError naming why while the cell is not connected
         with self.jobs.run(f"jog {axis}{'+' if direction >= 0 else '-'}", motion=True) as job:
             safe_arm = self._safe_arm
+            assert safe_arm is not None  # built with the cell (self.cell above raised otherwise)
             target = jog_target(safe_arm.stream_start_pose(), axis, amount)
             watchdog = TWIN_JOG_WATCHDOG_PERIODS if self.profile.kind == "sim" else DEFAULT_WATCHDOG_PERIODS
             motion = CartesianMotion(

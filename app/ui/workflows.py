@@ -175,7 +175,9 @@ class TrainJobResult:
     store_table: str  # the model store's objects x families table (``eval --table``), after this run
 
 
-def train_job(session: Any, dataset_dirs: list[str], **overrides: Any) -> TrainJobResult:
+def train_job(
+    session: Any, dataset_dirs: list[str], overrides: dict[str, Any] | None = None
+) -> TrainJobResult:
     """Train on ``dataset_dirs`` with the profile's [train] section, the family's [family_train.<family>]
     keys and ``overrides`` on top; the stop key ends it after the current batch (the best epoch so far
     is stored)."""

@@ -51,7 +51,7 @@ class ResumeSettings:
 
 
 def resume_settings(run_dir: str | os.PathLike) -> ResumeSettings:
-    meta = read_run_meta(run_dir)
+    meta = read_run_meta(Path(run_dir))
     path = meta.get("profile_path")
     profile = path if path and Path(path).is_file() else meta["profile_name"]
     return ResumeSettings(
@@ -90,9 +90,11 @@ def collect_dataset(
         paths.data_root, object_name, profile_arg=profile_arg
     )  # a missing P0 fails before the cell opens
     if resume_dir is not None:
-        writer = resume_writer(profile, p0, resume_dir, family, n)
+        writer = resume_writer(profile, p0, Path(resume_dir), family, n)
     else:
-        writer = open_writer(profile, p0, family, n, seed, out, paths.data_root, profile.kind)
+        writer = open_writer(
+            profile, p0, family, n, seed, None if out is None else Path(out), paths.data_root, profile.kind
+        )
     try:
         if on_writer is not None:
             on_writer(Path(writer.dir))

@@ -136,7 +136,10 @@ def plot_convergence(offsets_mm: dict[str, np.ndarray], path: Path, title: str =
                 c = colours.get(stage, "grey")
                 ax.scatter(pts[:, i], pts[:, j], s=18, color=c, label=f"after {stage} (n={len(pts)})")
                 centre, radius = min_enclosing_ball(pts[:, [i, j]])
-                ax.add_patch(plt.Circle(centre, radius, fill=False, color=c, linestyle="--"))
+                circle = plt.Circle(
+                    (float(centre[0]), float(centre[1])), radius, fill=False, color=c, linestyle="--"
+                )
+                ax.add_patch(circle)
                 mean = pts[:, [i, j]].mean(axis=0)
                 ax.plot(*mean, marker="x", color=c, markersize=9)
             ax.plot(0, 0, marker="+", color="black", markersize=12, label="true P0")

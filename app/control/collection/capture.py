@@ -150,6 +150,9 @@ class FrameCapture:
             )
 
     def _label_pending(self) -> None:
+        segment = self._segment
+        if segment is None:
+            return
         while self._pending and self.labelled < self.quota:
             pose = self.ring.pose_at(self._pending[0].timestamp_s)
             if pose is None:
@@ -161,7 +164,7 @@ class FrameCapture:
                     "frame %d skipped: arm states %.1f ms apart around it", frame.seq, pose.bracket_s * 1e3
                 )
                 continue
-            self.sink.put(frame.image, frame_label(pose, self.p0, self._segment, frame.seq))
+            self.sink.put(frame.image, frame_label(pose, self.p0, segment, frame.seq))
             self.labelled += 1
             if self.on_sample is not None:
                 self.on_sample()

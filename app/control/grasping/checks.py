@@ -97,6 +97,7 @@ def label_range_of_model(metadata: dict[str, Any], model_dir: str | Path = "") -
     for path in present:
         this = LabelRange.from_ranges(label_ranges(open_dataset(path).labels))
         combined = this if combined is None else combined.union(this)
+    assert combined is not None  # ``present`` is not empty (checked above)
     log.info("label range of %s read from its datasets: %s", model_dir, combined.to_dict())
     return combined
 

@@ -179,8 +179,10 @@ class CoarseToFine:
         refine_cfg = stage_motion_cfg(
             self.profile, period, self.cfg.refine_speed_mps, self.cfg.rot_speed_radps
         )
-        policy = RefinePolicy(self.cfg, self.height_m, self.refine.with_yaw)
-        servo = VisualServo(self.ctx, policy, self.refine, refine_cfg, self.cfg.refine_timeout_s, self.fusion)
+        refine_policy = RefinePolicy(self.cfg, self.height_m, self.refine.with_yaw)
+        servo = VisualServo(
+            self.ctx, refine_policy, self.refine, refine_cfg, self.cfg.refine_timeout_s, self.fusion
+        )
         try:
             result.stages.append(self._run_stage("refine", servo.run))
         except StageFailure as failure:
@@ -191,7 +193,8 @@ class CoarseToFine:
             ):
                 raise
             log.warning("refinement limit reached; grasping anyway (controller.refine_on_limit = 'grasp')")
-            result.stages.append(failure.record)  # type: ignore[attr-defined]
+            assert failure.record is not None  # every stage failure carries its stage's record
+            result.stages.append(failure.record)
         return self._pregrasp_from(servo, result.stages[-1])
 
     def _pregrasp_from(self, servo: VisualServo, record: StageRecord) -> np.ndarray:

@@ -107,7 +107,7 @@ class GraspStage:
         record.end_reason, record.message = failure.kind, failure.reason
         record.duration_s = self.clock.now() - start_s
         record.final_tcp_pose_in_base = self.history.tcp_pose().tolist()
-        failure.record = record  # type: ignore[attr-defined]
+        failure.record = record
 
     def hold_and_verify(self) -> Verdict:
         """Hold the lifted pose for ``hold_s``; the first failing sample is the verdict."""

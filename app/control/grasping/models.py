@@ -36,8 +36,11 @@ log = logging.getLogger(__name__)
 
 
 class CorrectionLike(Protocol):
-    t_xyz_m: np.ndarray
-    q_wxyz: np.ndarray
+    @property
+    def t_xyz_m(self) -> np.ndarray: ...
+
+    @property
+    def q_wxyz(self) -> np.ndarray: ...
 
 
 Predictor = Callable[[np.ndarray], CorrectionLike]
@@ -120,6 +123,7 @@ class StageFailure(Exception):
         self.kind = kind
         self.reason = reason
         self.immediate_stop = immediate_stop  # stop the arm now instead of braking along the stream
+        self.record: StageRecord | None = None  # the stage's record, attached where it ended
 
 
 @dataclass
@@ -184,7 +188,7 @@ def load_stage_model(store: Any, object_name: str, family: str, controller_cfg: 
     limits = label_range_of_model(meta, loaded.model_dir)
     corrector = PoseCorrector(loaded)
     return StageModel(
-        family=family,
+        family=Family.parse(family),
         predict=corrector.predict,
         label_range=widen_for_controller(limits, controller_cfg),
         noise=MeasurementNoise.from_metadata(meta),

@@ -43,6 +43,8 @@ class ArmWithHistory:
 
     def __init__(self, arm: Arm, safety_cfg: SafetyConfig, capacity_cycles: int = 500) -> None:
         self.ring = StateRing(capacity_cycles)
+        self.tcp_lo_m: np.ndarray = np.full(3, np.inf)
+        self.tcp_hi_m: np.ndarray = np.full(3, -np.inf)
         self.safe_arm = CapturingSafeArm(arm, SafetyFilter(safety_cfg), self._on_state)
         self.reset_excursion()
 
@@ -142,15 +144,15 @@ class VisualServo:
         except StageFailure as failure:
             self._halt(failure.immediate_stop)
             self._finish(start_s, ok=False, end_reason=failure.kind, message=failure.reason)
-            failure.record = record  # type: ignore[attr-defined]
+            failure.record = record
             raise
         except AppError as exc:  # the arm, camera or model failed mid-stage: keep the stage's record
             ctx.history.stop_now()
             kind = FailureKind.of_error(exc)
             self._finish(start_s, ok=False, end_reason=kind, message=str(exc))
-            failure = StageFailure(kind, f"{self.policy.name}: {exc}", immediate_stop=True)
-            failure.record = record  # type: ignore[attr-defined]
-            raise failure from exc
+            stage_failure = StageFailure(kind, f"{self.policy.name}: {exc}", immediate_stop=True)
+            stage_failure.record = record
+            raise stage_failure from exc
         except BaseException:
             ctx.history.stop_now()
             raise
@@ -177,6 +179,7 @@ class VisualServo:
                 stale_since = self._pause(stale, now if stale_since is None else stale_since, now)
                 continue
             stale_since = None
+            assert frame is not None  # a missing frame is stale (above)
             if frame.seq != last_seq:
                 last_seq = frame.seq
                 end = self._use_frame(frame)

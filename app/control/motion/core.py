@@ -91,7 +91,8 @@ def direction_limits(
         length = float(np.linalg.norm(d[part]))
         share[part] = np.abs(d[part]) / length if length > 0 else _BOX_SCALE
     share = np.maximum(share, _MIN_SHARE)
-    return tuple(x * share for x in _limit_vectors(cfg))
+    v, a, j = _limit_vectors(cfg)
+    return v * share, a * share, j * share
 
 
 class CartesianOtg:

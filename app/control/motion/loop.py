@@ -101,7 +101,8 @@ class LoopTimer:
 
     def stats(self) -> LoopStats:
         errors = np.fromiter(self._errors_s, dtype=float) if self._errors_s else np.zeros(1)
-        span = (self._last_s - self._first_s) if self._last_s is not None else 0.0
+        first, last = self._first_s, self._last_s
+        span = (last - first) if last is not None and first is not None else 0.0
         return LoopStats(
             cycles=self.cycles,
             overruns=self.overruns,

@@ -78,7 +78,8 @@ class SafetyFilter:
         if target is None or last is None:
             which = "target pose" if target is None else "last sent pose"
             return self._refuse(f"the {which} contains NaN or infinity", ("not_finite",))
-        kinds, reasons = [], []
+        kinds: list[str] = []
+        reasons: list[str] = []
         position = self._limit_position(target[:3], kinds, reasons)
         position = self._limit_translation_step(position, last[:3], kinds, reasons)
         rotation = self._limit_rotation_step(target[3:], last[3:], kinds, reasons)
@@ -230,6 +231,7 @@ class SafeArm:
         if decision.action == "clamp":
             self.clamp_count += 1
         sent = decision.pose_to_send
+        assert sent is not None  # only a refusal carries no pose, and it raised above
         self._arm.servo_tcp(sent.copy())
         sent.setflags(write=False)
         self.last_sent_pose = self._step_reference = sent

@@ -98,11 +98,10 @@ class ServoStream:
     def step(self) -> np.ndarray:
         """One control cycle; returns the pose sent. Any error stops the arm and ends the stream."""
         try:
-            if self._otg is None:
-                self._begin()
+            otg = self._otg if self._otg is not None else self._begin()
             self.timer.tick(self.safe_arm.cycle_state().timestamp_s)
-            self._otg.update()
-            sent = self.safe_arm.servo(self._otg.pose)
+            otg.update()
+            sent = self.safe_arm.servo(otg.pose)
             self.safe_arm.wait_period()
             return sent
         except BaseException:
@@ -143,18 +142,21 @@ class ServoStream:
         finally:
             self.safe_arm.stop()
 
-    def _begin(self) -> None:
+    def _begin(self) -> CartesianOtg:
         start = self.safe_arm.stream_start_pose()
-        self._otg = CartesianOtg(self.safe_arm.period_s, start)
-        self._otg.set_limits(self._limits)
+        self._otg = otg = CartesianOtg(self.safe_arm.period_s, start)
+        otg.set_limits(self._limits)
         if self._target_pose is None:
             self._target_pose = start
         self.timer.reset()
         self._aim()
+        return otg
 
     def _aim(self) -> None:
-        coords = self._otg.chart.to_coords(self._target_pose, near=self._otg.position[3:])
-        self._otg.target_position(coords, Synchronization.Phase)
+        otg, target = self._otg, self._target_pose
+        assert otg is not None and target is not None  # set by _begin before any aim
+        coords = otg.chart.to_coords(target, near=otg.position[3:])
+        otg.target_position(coords, Synchronization.Phase)
 
     def _abort(self) -> None:
         self._otg, self._target_pose = None, None

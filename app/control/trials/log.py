@@ -83,6 +83,7 @@ class TrialLog:
                 log.warning(
                     "%s ends in an incomplete line (an interrupted run); it is left as it is", self.path
                 )
+                assert self._fd is not None  # called from __init__, right after the open
                 os.write(self._fd, b"\n")
 
     def append(self, record: TrialRecord) -> None:

@@ -9,6 +9,7 @@ DatasetError naming the file, the line and the field. Keys this version does not
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NoReturn
 
@@ -119,8 +120,8 @@ class TrialStage:
     duration_s: float
     final_tcp_pose_in_base: list[float]
     final_target_in_base: list[float]
-    last_t_xyz_m: list[float | None]  # a prediction that was not finite reads null
-    last_q_wxyz: list[float | None]
+    last_t_xyz_m: Sequence[float | None]  # a prediction that was not finite reads null
+    last_q_wxyz: Sequence[float | None]
     planar_error_m: float | None = None
     height_error_m: float | None = None
     yaw_error_rad: float | None = None

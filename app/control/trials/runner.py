@@ -132,7 +132,7 @@ class TrialRunner:
         rng = np.random.default_rng([options.seed, index])
         t = self.profile.trials
         start_offset = rng.uniform(-t.start_offset_m, t.start_offset_m, size=2)
-        start_pose = offset_to_pose(self.p0.pose, [*start_offset, t.start_height_m, 0.0])
+        start_pose = offset_to_pose(self.p0.pose, np.array([*start_offset, t.start_height_m, 0.0]))
         wall_start, cell_start = time.monotonic(), self.cell.clock.now()
         started_utc = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
         self._open_gripper()

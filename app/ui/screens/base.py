@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from rich.text import Text
@@ -10,6 +10,10 @@ from textual.containers import Vertical
 from textual.widgets import Input, Static
 
 from app.ui.messages import JobEnded
+
+if TYPE_CHECKING:  # the app imports the panes: only the type checker follows this way back
+    from app.ui.app import OperatorApp
+    from app.ui.session import Session
 
 
 class Pane(Vertical):
@@ -26,8 +30,13 @@ class Pane(Vertical):
     """
 
     @property
-    def session(self) -> Any:
-        return self.app.session
+    def operator(self) -> OperatorApp:
+        """The operator app this pane lives in (its jobs, its selected object)."""
+        return cast("OperatorApp", self.app)
+
+    @property
+    def session(self) -> Session:
+        return self.operator.session
 
     def show_text(self, selector: str, content: Any) -> None:
         """Update a Static/Label only when its content changed (an update re-lays out the screen).

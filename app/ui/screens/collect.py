@@ -98,8 +98,8 @@ class CollectPane(Pane):
             self.refuse("#collect-form", exc)
             return
         self.show_text("#collect-form", "")
-        name = self.app.selected_object
-        self.app.start_job(
+        name = self.operator.selected_object
+        self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, name, family, samples, seed, None,
             motion=True, describe=f"collect {family} around the P0 of {name}",
         )  # fmt: skip
@@ -109,7 +109,7 @@ class CollectPane(Pane):
         if run is Select.NULL:
             self.app.notify("choose a run to resume first", severity="warning")
             return
-        self.app.start_job(
+        self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, "", "", None, 0, str(run),
             motion=True, describe=f"resume the collection in {run}",
         )  # fmt: skip
@@ -119,7 +119,9 @@ class CollectPane(Pane):
         if run is Select.NULL:
             self.app.notify("choose a run to check first", severity="warning")
             return
-        self.app.start_job(self, "check", workflows.check_dataset_job, self.session, str(run), motion=False)
+        self.operator.start_job(
+            self, "check", workflows.check_dataset_job, self.session, str(run), motion=False
+        )
 
     # --- display ------------------------------------------------------------------------------------
 
@@ -134,7 +136,7 @@ class CollectPane(Pane):
 
     def poll(self) -> None:
         s = self.session
-        self.show_text("#collect-object", f"object {self.app.selected_object}")
+        self.show_text("#collect-object", f"object {self.operator.selected_object}")
         snap = s.snapshot()
         if snap is not None:
             self.query_one("#collect-camera", CameraView).show(snap.frame, snap.errors.get("camera", ""))
@@ -150,7 +152,7 @@ class CollectPane(Pane):
             self._p0_of = job
             try:
                 meta = read_run_meta(job.history[0]) if job.history else {}
-                p0 = workflows.current_p0(self.session, meta.get("object", self.app.selected_object))
+                p0 = workflows.current_p0(self.session, meta.get("object", self.operator.selected_object))
             except Exception:  # the path is still worth drawing, in the base frame
                 p0 = None
             self._p0_pose_in_base = None if p0 is None else p0.pose_in_base

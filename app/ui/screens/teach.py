@@ -41,7 +41,7 @@ class TeachPane(Pane):
 
     def compose(self) -> ComposeResult:
         s = self.session
-        default_object = self.app.selected_object
+        default_object = self.operator.selected_object
         with Horizontal(classes="row"):
             yield Label("object", classes="label")
             yield Field(default_object, label="object", id="teach-object", placeholder="new object name")
@@ -77,7 +77,7 @@ class TeachPane(Pane):
 
     def on_input_changed(self, event: Input.Changed) -> None:
         if event.input.id == "teach-object":
-            self.app.selected_object = self.object_name
+            self.operator.selected_object = self.object_name
             self.show_p0()
 
     def on_select_changed(self, event: Select.Changed) -> None:
@@ -114,7 +114,7 @@ class TeachPane(Pane):
             self.refuse("#teach-msg", exc)
             return
         self.show_text("#teach-msg", "")
-        self.app.start_job(
+        self.operator.start_job(
             self, "teach", workflows.save_p0_here, s, self.object_name, depth, opening, from_object,
             motion=False,
         )  # fmt: skip
@@ -158,7 +158,7 @@ class TeachPane(Pane):
             p0, path = message.result
             self.show_text("#teach-msg", Text(f"saved: P0 of {p0.object_name} in {path}", style="green"))
             self.app.notify(f"P0 of {p0.object_name} saved to {path}")
-            self.app.selected_object = p0.object_name
+            self.operator.selected_object = p0.object_name
         else:
             self.show_text("#teach-msg", Text(f"teach failed: {message.error}", style="bold red"))
         self.show_p0()

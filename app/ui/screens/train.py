@@ -120,7 +120,9 @@ class TrainPane(Pane):
             return
         self.show_text("#train-msg", "")
         self._shown_epochs = -1
-        self.app.start_job(self, "train", workflows.train_job, self.session, dirs, motion=False, **overrides)
+        self.operator.start_job(
+            self, "train", workflows.train_job, self.session, dirs, overrides, motion=False
+        )
 
     def poll(self) -> None:
         job = self.session.jobs.last_of("train")

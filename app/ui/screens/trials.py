@@ -97,7 +97,7 @@ class TrialsPane(Pane):
         starts: a missing or stale model shows here, not as the trial's failure."""
         self._models_at = time.monotonic()
         rotation = self.query_one("#trials-rotation", Switch).value
-        lines = planned_models(self.session, self.app.selected_object, rotation)
+        lines = planned_models(self.session, self.operator.selected_object, rotation)
         self.show_text("#trials-models", "\n".join(lines))
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
@@ -123,14 +123,14 @@ class TrialsPane(Pane):
         assert n is not None
         confirm = self.ask_operator if s.is_real else None
         self._rows_shown = -1
-        what = f"{n} grasp trial{'s' if n > 1 else ''} on {self.app.selected_object}"
-        self.app.start_job(
-            self, "trials", run_trials, s, self.app.selected_object, n, yaw, seed, rotation,
+        what = f"{n} grasp trial{'s' if n > 1 else ''} on {self.operator.selected_object}"
+        self.operator.start_job(
+            self, "trials", run_trials, s, self.operator.selected_object, n, yaw, seed, rotation,
             confirm=confirm, motion=True, describe=what,
         )  # fmt: skip
 
     def open_log(self) -> None:
-        path = trial_log_path(self.session, self.app.selected_object)
+        path = trial_log_path(self.session, self.operator.selected_object)
         self.app.push_screen(LogViewer(path))
 
     def ask_operator(self, verdict: Any) -> bool:
@@ -154,7 +154,7 @@ class TrialsPane(Pane):
 
     def poll(self) -> None:
         s = self.session
-        self.show_text("#trials-object", f"object {self.app.selected_object}")
+        self.show_text("#trials-object", f"object {self.operator.selected_object}")
         if time.monotonic() - self._models_at > MODELS_REFRESH_S:  # a training may have replaced one
             self.show_models()
         job = s.jobs.last_of("trials")
@@ -170,7 +170,7 @@ class TrialsPane(Pane):
                 f"predicted correction [{corr}] mm{yaw}  predictions {live.predictions}",
             )
             if self._p0_of is not job:
-                p0 = workflows.current_p0(s, self.app.selected_object)
+                p0 = workflows.current_p0(s, self.operator.selected_object)
                 self._p0_of, self._p0_pose = job, (None if p0 is None else p0.pose_in_base)
             self.query_one("#trials-plot", PathPlot).show_path(s.path_xyz(), self._p0_pose)
         self._show_records(job.history)

@@ -155,14 +155,17 @@ class CameraView(Widget):
         return strips[y]
 
     def _strips(self) -> list[Strip]:
-        h, w = self._frame.image.shape[:2]
+        frame = self._frame
+        if frame is None:  # render_line draws the placeholder text while there is no frame
+            return []
+        h, w = frame.image.shape[:2]
         cols, rows = fit_grid(w, h, self.size.width, self.size.height)
-        key = (self._frame.seq, cols, rows)
+        key = (frame.seq, cols, rows)
         if self._cache is None or self._cache[0] != key:
             pad = self.size.width - cols
             strips = [
                 Strip([*line, Segment(" " * pad)] if pad > 0 else line)
-                for line in halfblock_lines(self._frame.image, cols, rows)
+                for line in halfblock_lines(frame.image, cols, rows)
             ]
             self._cache = (key, strips)
         return self._cache[1]

@@ -8,20 +8,24 @@ from __future__ import annotations
 
 from typing import ClassVar, Literal
 
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.widgets import Input
 
 from app.ui.keys import is_stop_key
 
 FieldKind = Literal["int", "float", "text"]
-_INPUT_TYPE = {"int": "integer", "float": "number", "text": "text"}
+_INPUT_TYPE: dict[FieldKind, Literal["integer", "number", "text"]] = {
+    "int": "integer",
+    "float": "number",
+    "text": "text",
+}
 _WANTS = {"int": "a whole number (digits, an optional minus sign)", "float": "a number (digits, '.', '-')"}
 
 
 class Field(Input):
     """An ``Input`` with a name the operator reads in messages (``label``) and a kind of value."""
 
-    BINDINGS: ClassVar[list[Binding]] = [
+    BINDINGS: ClassVar[list[BindingType]] = [
         Binding("escape", "leave", "leave field"),
         Binding("enter", "submit", "next field", show=False),
     ]
