@@ -55,7 +55,9 @@ def profile_for_object(profile: Any, object_name: str | None) -> Any:
             f"the twin has no object {object_name!r}: it can show {', '.join(choices)}; name one of them, "
             "or use a real-cell profile for other objects"
         )
-    return dataclasses.replace(profile, scene=dataclasses.replace(profile.scene, object=object_name))
+    return profile.with_overrides(
+        {"scene": {"object": object_name}}, reason=f"the command's object {object_name!r}"
+    )
 
 
 @dataclass

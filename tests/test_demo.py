@@ -4,9 +4,11 @@ two epochs, one trial): the summary is the last stdout line and every file it li
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import os
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -15,12 +17,96 @@ import pytest
 
 from app.cli import main
 from app.config import load_profile
+from app.config.loader import profile_tables
 from app.config.schema import train_config_for
+from app.control.collection import FAMILY_FIELDS
 from app.errors import ConfigError
-from app.workflows.demo import DEMO_SETTINGS, DEMO_YAW_SETTINGS, PRESETS, demo_profile
+from app.workflows.demo import PRESETS, RECIPE, YAW_RECIPE, demo_profile
 from app.workflows.demo_plots import convergence_stats, min_enclosing_ball
 from app.workflows.paths import Paths
 from app.workflows.teach import ensure_p0
+
+# The demo's recipe as app/workflows/demo.py carried it in code before it moved to profiles/demo-recipe.toml
+# and profiles/demo-recipe-yaw.toml (DEMO_SETTINGS, DEMO_YAW_SETTINGS): the expected table of
+# test_the_demo_profile_is_the_one_the_old_settings_made.
+TWIN_FINGERS = (0.0, 0.68, 0.24, 1.0, 0.76, 0.68, 1.0, 1.0)
+OLD_DEMO_SETTINGS: dict[str, dict[str, Any]] = {
+    "motion": {"period_s": 0.008},
+    "collect.planar": {"side_m": 0.05, "rows": 5, "speed_mps": 0.04},
+    "collect.cone": {
+        "side_m": 0.05,
+        "grid": 3,
+        "heights": 3,
+        "height_min_m": 0.04,
+        "height_max_m": 0.13,
+        "speed_mps": 0.15,
+    },
+    "train": {
+        "batch_size": 16,
+        "lr": 1e-3,
+        "arch": "paper+coordconv+bn",
+        "input_size_px": 32,
+        "lr_patience_epochs": 3,
+        "cpu_threads": 1,
+    },
+    "controller": {
+        "coarse_speed_mps": 0.1,
+        "refine_speed_mps": 0.05,
+        "descend_speed_mps": 0.12,
+        "coarse_dz_tolerance_m": 0.02,
+        "refine_tolerance_m": 0.003,
+        "lift_m": 0.06,
+        "hold_s": 0.3,
+    },
+    "trials": {"start_height_m": 0.12, "start_offset_m": 0.02, "object_offset_m": 0.015},
+}
+OLD_DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
+    "collect.planar_rot": {
+        "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0,
+    },
+    "collect.cone_rot": {
+        "side_m": 0.05, "grid": 3, "heights": 3, "height_min_m": 0.04, "height_max_m": 0.13,
+        "speed_mps": 0.15, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0, "yaw_steps": 5,
+    },
+    "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
+    "trials": {"yaw_range_deg": 20.0},
+    "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
+    "family_train.planar_rot": {"input_size_px": 48},
+    "family_train.cone_rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
+}  # fmt: skip
+
+
+def _old_replace(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
+    head, _, rest = dotted.partition(".")
+    inner = getattr(obj, head)
+    new_inner = _old_replace(inner, rest, values) if rest else dataclasses.replace(inner, **values)
+    return dataclasses.replace(obj, **{head: new_inner})
+
+
+def _old_demo_profile(profile: Any, sizes: Any, object_name: str | None, with_yaw: bool) -> Any:
+    """What demo_profile made before the recipe moved into profiles/ (its code, unchanged)."""
+    for dotted, values in [*OLD_DEMO_SETTINGS.items(), *(OLD_DEMO_YAW_SETTINGS.items() if with_yaw else [])]:
+        profile = _old_replace(profile, dotted, values)
+    for family, section in FAMILY_FIELDS.items():
+        profile = _old_replace(profile, f"collect.{section}", {"samples": sizes.samples(family)})
+    epochs, patience = sizes.epochs, sizes.early_stop_patience_epochs
+    if with_yaw:
+        epochs, patience = sizes.rot_epochs or epochs, sizes.rot_patience_epochs or patience
+    profile = _old_replace(profile, "train", {"epochs": epochs, "early_stop_patience_epochs": patience})
+    if object_name:
+        profile = _old_replace(profile, "scene", {"object": object_name})
+    return profile
+
+
+def _fields(obj: Any, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            out |= _fields(value, f"{prefix}{f.name}.")
+        elif not f.name.startswith("source_"):
+            out[prefix + f.name] = value
+    return out
 
 
 def cli(argv: list[str]) -> tuple[int, str]:
@@ -85,12 +171,12 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
     for family in ("planar-rot", "cone-rot"):
         meta = json.loads((models_root / "cube" / family / "model.json").read_text())
         assert meta["family"] == family and meta["training"]["config"]["arch"].endswith("+yaw")
-        recipe = DEMO_YAW_SETTINGS[f"family_train.{family.replace('-', '_')}"]
+        recipe = OLD_DEMO_YAW_SETTINGS[f"family_train.{family.replace('-', '_')}"]
         want = {"input_size_px": 32, "rotation_loss_weight": 0.01} | recipe
         assert summary["family_train"][family] == recipe
         assert {k: meta["training"]["config"][k] for k in want} == want and meta["weights_dtype"] == "float16"
         assert (models_root / "cube" / family / "model.safetensors").stat().st_size < 5e6
-        assert meta["training"]["config"]["tool_mask"] == list(DEMO_YAW_SETTINGS["train"]["tool_mask"])
+        assert meta["training"]["config"]["tool_mask"] == list(TWIN_FINGERS)
     labels = [json.loads(line) for line in (out / "datasets" / "cube" / "cone-rot" / "labels.jsonl").open()]
     assert max(abs(row["q_wxyz"][3]) for row in labels) > 0.05  # the yaw varies (sin(15 deg / 2) = 0.13)
     record = json.loads((out / "trials" / "trials.jsonl").read_text().splitlines()[0])
@@ -103,9 +189,10 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
 def test_the_sim_profile_has_the_settings_the_shipped_models_were_made_with():
     """Plain ``trials`` / ``collect`` on the sim profile must match the demo that trained models/."""
     profile = load_profile("sim")
-    mirrored = {k: v for k, v in DEMO_SETTINGS.items() if k not in ("motion", "train")}
-    mirrored |= {k: v for k, v in DEMO_YAW_SETTINGS.items() if k.startswith("collect.")}
-    mirrored["train"] = {"tool_mask": DEMO_YAW_SETTINGS["train"]["tool_mask"]}  # the twin's fingers
+    recipe, yaw = profile_tables(RECIPE), profile_tables(YAW_RECIPE)
+    mirrored = {k: v for k, v in recipe.items() if k.split(".")[0] not in ("motion", "train", "family_train")}
+    mirrored |= {k: v for k, v in yaw.items() if k.startswith("collect.")}
+    mirrored["train"] = {"tool_mask": tuple(yaw["train"]["tool_mask"])}  # the twin's fingers
     for dotted, values in mirrored.items():
         section = profile
         for name in dotted.split("."):
@@ -119,6 +206,48 @@ def test_the_demo_recipe_profile_trains_as_the_demo_does(family):
     """``python -m app train --profile demo-recipe`` must reproduce the shipped models' recipe."""
     demo = demo_profile(load_profile("sim"), PRESETS["default"], with_yaw=family.endswith("-rot"))
     assert train_config_for(load_profile("demo-recipe"), family) == train_config_for(demo, family)
+
+
+@pytest.mark.parametrize("with_yaw", [False, True])
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_the_demo_profile_is_the_one_the_old_settings_made(preset, with_yaw):
+    """The recipe from profiles/demo-recipe*.toml (through the loader and with_overrides) makes the profile
+    the demo's code dicts made, field by field: every section the same, and the training of each
+    family the run trains the same ([family_train.*] may say it otherwise: demo-recipe.toml also trains
+    the rotation families on its own, for ``train --profile demo-recipe``)."""
+    sizes, sim = PRESETS[preset], load_profile("sim")
+    for obj in (None, "prism"):
+        old = _old_demo_profile(sim, sizes, obj, with_yaw)
+        new = demo_profile(sim, sizes, obj, with_yaw=with_yaw)
+        want, got = _fields(old), _fields(new)
+        expected = {
+            f"{dotted}.{key}": value
+            for table in (OLD_DEMO_SETTINGS, OLD_DEMO_YAW_SETTINGS if with_yaw else {})
+            for dotted, values in table.items()
+            for key, value in values.items()
+            if not dotted.startswith("family_train.")
+        }  # the later table wins, as it did
+        for key, value in expected.items():
+            assert got[key] == value, f"{key} ({preset}, yaw {with_yaw})"
+        differ = sorted(k for k in want if not k.startswith("family_train.") and got[k] != want[k])
+        assert not differ, [(k, want[k], got[k]) for k in differ]
+        families = (old.controller.refine_family, old.controller.coarse_family)
+        for family in families:
+            assert train_config_for(new, family) == train_config_for(old, family), family
+            changed = {
+                k: v for k, v in _fields(train_config_for(new, family)).items() if getattr(new.train, k) != v
+            }
+            wanted = {
+                k: v for k, v in _fields(train_config_for(old, family)).items() if getattr(old.train, k) != v
+            }
+            assert changed == wanted, family  # the summary's "family_train" entry
+        # provenance: the profile is sim.toml plus what the demo put on it, and the hash says so
+        assert new.source_path == sim.source_path and new.source_hash != sim.source_hash
+        keys = {o.key for o in new.source_overrides}
+        assert {"motion.period_s", "train.lr"} <= keys  # from the recipe
+        assert ("collect.planar.samples" in keys) == (sizes.planar_samples != sim.collect.planar.samples)
+        assert ("scene.object" in keys) == (obj is not None)
+        assert all(o.reason for o in new.source_overrides)
 
 
 def test_the_demo_refuses_a_real_cell_profile():

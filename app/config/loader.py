@@ -1,12 +1,20 @@
-"""Load and validate a profile. Every error names the file, the key, the value and what is allowed."""
+"""Load and validate a profile. Every error names the file, the key, the value and what is allowed.
+
+``Profile.with_overrides`` (``apply_overrides`` here) puts values from code on a loaded profile through
+the same checks, and records them in its provenance; ``profile_tables`` reads one file's own tables as
+such a layer (the demo's recipe).
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
+import json
 import tomllib
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +65,128 @@ def load_profile(name_or_path: str | Path = "sim"):
     return dataclasses.replace(profile, source_path=str(path), source_hash=profile_hash(*chain))
 
 
+def profile_tables(name_or_path: str | Path) -> dict[str, dict[str, Any]]:
+    """The tables a profile file sets itself (not those of the profiles it extends, nor its top-level
+    ``name``, ``description``, ``kind``, ``extends``), as dotted sections: ``{"collect.planar":
+    {"side_m": 0.05}}``, the form ``Profile.with_overrides`` takes. The file is loaded as a profile
+    first, so an error in it names the file."""
+    path = resolve_profile_path(name_or_path)
+    load_profile(path)
+    raw = tomllib.loads(path.read_text())
+    return flatten_tables({k: v for k, v in raw.items() if isinstance(v, dict)})
+
+
+def flatten_tables(raw: Mapping[str, Any], prefix: str = "") -> dict[str, dict[str, Any]]:
+    """Nested TOML tables as dotted section -> key -> value (each section with the values it sets)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, table in raw.items():
+        section = prefix + name
+        values = {k: v for k, v in table.items() if not isinstance(v, Mapping)}
+        if values:
+            out[section] = values
+        out |= flatten_tables({k: v for k, v in table.items() if isinstance(v, Mapping)}, section + ".")
+    return out
+
+
+def apply_overrides(profile: Any, changes: Mapping[str, Mapping[str, Any]], reason: str) -> Any:
+    """``profile.with_overrides(changes, reason)``: ``changes`` merged over the profile's values and the
+    whole profile built again by :func:`build`, the loader's own checks; the values that changed are
+    appended to ``source_overrides`` and folded, one by one, into ``source_hash``."""
+    from app.config.schema import Override, Profile
+
+    if not isinstance(reason, str) or not reason.strip():
+        raise ConfigError(f"overrides {changes!r} need a reason (it is recorded in the profile's provenance)")
+    where = f"profile {profile.name!r} override ({reason})"
+    if not isinstance(changes, Mapping):
+        raise ConfigError(
+            f"{where}: changes = {changes!r} must be a table of section -> key -> value, "
+            'e.g. {"collect.planar": {"samples": 300}}'
+        )
+    raw = _raw_of(profile)
+    for section, values in changes.items():
+        nested: Any = _plain(values)
+        for name in reversed(_section_path(Profile, section, where)):
+            nested = {name: nested}
+        raw = _merge(raw, nested)
+    built = build(Profile, raw, where, prefix="")
+    before = dict(_leaves(profile))
+    new = tuple(
+        Override(key, value, reason)
+        for key, value in _leaves(built)
+        if key not in before or before[key] != value
+    )
+    if not new:
+        return profile
+    digest = profile.source_hash
+    for item in new:
+        digest = _fold(digest, item)
+    return dataclasses.replace(
+        built,
+        source_path=profile.source_path,
+        source_hash=digest,
+        source_overrides=(*profile.source_overrides, *new),
+    )
+
+
+def _fold(digest: str, item: Any) -> str:
+    """The hash of a profile whose hash was ``digest``, with one more override (its key and value; the
+    reason is commentary and stays out)."""
+    value = json.dumps(item.to_json()["value"], sort_keys=True)
+    return hashlib.sha256(f"{digest}\n{item.key} = {value}".encode()).hexdigest()[:16]
+
+
+def _section_path(cls: type, section: Any, where: str) -> list[str]:
+    """``"collect.planar"`` -> ``["collect", "planar"]``, each part a table of the schema."""
+    if not isinstance(section, str) or not section:
+        raise ConfigError(f"{where}: section {section!r} must be a table name such as 'collect.planar'")
+    parts = section.split(".")
+    for i, part in enumerate(parts):
+        hints = _hints(cls)
+        tables = sorted(n for n, h in hints.items() if dataclasses.is_dataclass(h))
+        if part not in tables:
+            inside = f" in [{'.'.join(parts[:i])}]" if i else ""
+            raise ConfigError(
+                f"{where}: unknown section {'.'.join(parts[: i + 1])!r}{inside}; "
+                f"sections here: {', '.join(tables)}"
+            )
+        cls = hints[part]
+    return parts
+
+
+def _raw_of(obj: Any) -> dict[str, Any]:
+    """A built dataclass back as the TOML table that builds it (None = unset, left out)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.name.startswith("source_") or value is None:
+            continue
+        out[f.name] = _raw_of(value) if dataclasses.is_dataclass(value) else _plain(value)
+    return out
+
+
+def _plain(value: Any) -> Any:
+    """Values from code in TOML's shapes: tuples as lists, tables as dicts."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _leaves(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """(dotted key, value) of every set value of a built profile (provenance left out)."""
+    out = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.name.startswith("source_") or value is None:
+            continue
+        if dataclasses.is_dataclass(value):
+            out += _leaves(value, prefix + f.name + ".")
+        else:
+            out.append((prefix + f.name, value))
+    return out
+
+
 def _read_chain(path: Path, seen: list[Path]) -> tuple[dict[str, Any], list[Path]]:
     """The TOML of ``path`` merged over the profiles it extends, and the files read (base first)."""
     if path.resolve() in seen:
@@ -85,11 +215,11 @@ def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def build(cls: type, raw: dict[str, Any], path: Path, prefix: str):
+def build(cls: type, raw: dict[str, Any], path: Path | str, prefix: str):
     """Build dataclass ``cls`` from a TOML table, checking keys, types and ranges."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: [{prefix.rstrip('.')}] must be a table, got {raw!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init and not f.name.startswith("source_")}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
@@ -109,7 +239,7 @@ def build(cls: type, raw: dict[str, Any], path: Path, prefix: str):
         raise ConfigError(f"{path}: [{prefix.rstrip('.') or 'top level'}] {exc}") from exc
 
 
-def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path, key: str) -> Any:
+def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path | str, key: str) -> Any:
     meta = f.metadata
     if dataclasses.is_dataclass(hint):
         return build(hint, value, path, prefix=key + ".")
@@ -141,7 +271,7 @@ def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path, key: str) ->
     return hint(value) if hint is float else value
 
 
-def _check_rects(value: list, path: Path, key: str) -> None:
+def _check_rects(value: list, path: Path | str, key: str) -> None:
     if len(value) % 4:
         raise ConfigError(
             f"{path}: {key} = {value!r} has {len(value)} numbers: give 4 per rectangle "
@@ -156,6 +286,12 @@ def _check_rects(value: list, path: Path, key: str) -> None:
             )
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """A schema class's resolved field types (the schema does not change while the program runs)."""
+    return typing.get_type_hints(cls)
+
+
 def _is_type(value: Any, hint: Any) -> bool:
     if hint is float:
         return isinstance(value, int | float) and not isinstance(value, bool)
@@ -164,7 +300,7 @@ def _is_type(value: Any, hint: Any) -> bool:
     return isinstance(value, hint)
 
 
-def _check_range(v: Any, meta: dict, path: Path, key: str, shown: Any) -> None:
+def _check_range(v: Any, meta: dict, path: Path | str, key: str, shown: Any) -> None:
     lo, hi = meta.get("min"), meta.get("max")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         lo_s = "-inf" if lo is None else lo

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from app.config.fields import choice, num, rects, section, text, vec
 
@@ -312,6 +314,21 @@ class TrialsConfig:
 
 
 @dataclass(frozen=True)
+class Override:
+    """One value a profile has from code, not from its files: ``key`` as the TOML names it
+    ("collect.planar.samples"), the validated value, and why (recorded in the profile's provenance; like
+    the hash, equality leaves the reason out)."""
+
+    key: str
+    value: Any
+    reason: str = field(compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        value = list(self.value) if isinstance(self.value, tuple) else self.value
+        return {"key": self.key, "value": value, "reason": self.reason}
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str = text("sim")
     kind: str = choice("sim", ("sim", "real"))
@@ -329,8 +346,22 @@ class Profile:
     collect: CollectConfig = section(CollectConfig)
     controller: ControllerConfig = section(ControllerConfig)
     trials: TrialsConfig = section(TrialsConfig)
+    # provenance (set by the loader and by with_overrides, never by a TOML file): the file loaded, the
+    # hash of its files (and of the overrides on top, in turn), and those overrides
     source_path: str = ""
     source_hash: str = ""
+    source_overrides: tuple[Override, ...] = ()
+
+    def with_overrides(self, changes: Mapping[str, Mapping[str, Any]], reason: str) -> Profile:
+        """This profile with ``changes`` on top: TOML table name -> key -> value, e.g.
+        ``{"scene": {"object": "prism"}, "collect.planar": {"samples": 300}}``. The values pass the
+        loader's checks (an unknown section or key, a wrong type, a value out of range or not among the
+        choices: ConfigError naming ``section.key``, the value and what is allowed, and ``reason``). Each
+        value that differs from this profile's is recorded in ``source_overrides`` with ``reason``, and
+        ``source_hash`` then covers the files and those values; a change to nothing returns ``self``."""
+        from app.config.loader import apply_overrides
+
+        return apply_overrides(self, changes, reason)
 
 
 def train_config_for(profile: Profile, family: str | None) -> TrainConfig:

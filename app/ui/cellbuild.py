@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -107,7 +107,7 @@ class _Offline:
         self.reason = reason
         self.profile = profile
 
-    def _raise(self) -> None:
+    def _raise(self) -> NoReturn:
         raise HardwareError(
             f"the {self.what} is not connected ({self.reason}); fix the link and restart the UI"
         )

@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import Any
 
 from app import __version__
-from app.control.collection.trajectories import FAMILIES, family_config, family_params
+from app.control.collection.trajectories import Family, family_config, family_params
 from app.control.p0 import P0, check_object_name
 from app.dataset import STORAGE_SIZE, DatasetWriter
 from app.dataset.format import read_meta
-from app.errors import ConfigError, DatasetError
+from app.errors import DatasetError
 from app.workflows.p0_store import p0_path
 
 LABEL_CONVENTION = (
@@ -52,7 +52,9 @@ def collection_profile(profile: Any) -> Any:
     period = profile.collect.twin_control_period_s
     if profile.kind != "sim" or profile.sim.clock != "fast" or period <= 0:
         return profile
-    return dataclasses.replace(profile, motion=dataclasses.replace(profile.motion, period_s=period))
+    return profile.with_overrides(
+        {"motion": {"period_s": period}}, reason="collect.twin_control_period_s on the twin's fast clock"
+    )
 
 
 def camera_settings(profile: Any) -> dict[str, Any]:
@@ -67,8 +69,7 @@ def run_meta(
     profile: Any, p0: P0, family: str, n: int, seed: int, run_id: str, data_root: Path | str, cell_kind: str
 ) -> dict[str, Any]:
     """Everything a dataset records about how it was collected."""
-    if family not in FAMILIES:
-        raise ConfigError(f"unknown trajectory family {family!r}: choose one of {', '.join(FAMILIES)}")
+    Family.parse(family)  # ConfigError naming the families
     c = profile.collect
     return {
         "object": p0.object_name,
@@ -77,6 +78,7 @@ def run_meta(
         "profile_name": profile.name,
         "profile_hash": profile.source_hash,
         "profile_path": profile.source_path,
+        "profile_overrides": [o.to_json() for o in profile.source_overrides],  # in profile_hash too
         "p0_pose_in_base": list(p0.pose_in_base),
         "p0": p0.to_json(),
         "p0_file": str(p0_path(data_root, p0.object_name)),

@@ -2,12 +2,14 @@
 
 ``run_demo(profile, out_dir, sizes)`` does the whole pipeline in one folder (the CLI's ``demo`` command
 and the TUI call it); ``progress(text)`` gets one line per step. Nothing goes to ``models/`` unless
-``install_models_root`` is given. The demo runs the profile with :data:`DEMO_SETTINGS` on top: a
-smaller data region, faster capture speeds and the training recipe that learns in minutes on a CPU
-(coordconv + batch norm, 32 px input, Adam at 1e-3, one torch thread); the shipped models under
-``models/`` were trained this way (``python -m app demo --install-models``). ``with_yaw`` (``demo
---yaw``) adds :data:`DEMO_YAW_SETTINGS`: the rotation families planar-rot / cone-rot, the yaw head, the
-finger mask, objects placed with a random yaw.
+``install_models_root`` is given. The demo runs the profile with its recipe on top, the tables of
+``profiles/demo-recipe.toml`` (:data:`RECIPE`): a smaller data region, faster capture speeds and the
+training recipe that learns in minutes on a CPU (coordconv + batch norm, 32 px input, Adam at 1e-3, one
+torch thread); the shipped models under ``models/`` were trained this way (``python -m app demo
+--install-models``). ``with_yaw`` (``demo --yaw``) adds ``profiles/demo-recipe-yaw.toml``
+(:data:`YAW_RECIPE`): the rotation families planar-rot / cone-rot, the yaw head, the finger mask,
+objects placed with a random yaw. The recipe, the run's sizes and the object go on through
+``Profile.with_overrides``: validated as the loader validates, and recorded in the profile's provenance.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from app.cell_factory import profile_for_object
+from app.config.loader import profile_tables
 from app.config.schema import train_config_for
 from app.control.collection import FAMILY_FIELDS
 from app.control.p0 import P0
@@ -43,7 +46,7 @@ Progress = Callable[[str], None]
 
 @dataclass(frozen=True)
 class DemoSizes:
-    """How big a demo run is; the settings that do not change with size live in DEMO_SETTINGS."""
+    """How big a demo run is; the settings that do not change with size live in the recipe profiles."""
 
     name: str
     planar_samples: int
@@ -75,64 +78,10 @@ PRESETS = {
     "tiny": DemoSizes("tiny", planar_samples=100, cone_samples=150, epochs=2, trials=1),  # tests only
 }  # fmt: skip
 
-# The twin's gripper fingers in the wrist image (x0, y0, x1, y1 fractions; measured at 100 mm opening:
-# x 0-0.22 and 0.78-0.99, y 0.70-0.99). Blanked for the network: under the world-fixed light their
-# shading turns with the tool, a yaw cue that is absent when the object turns instead
-# (bench/bench_yaw_transfer.py). The plain families do without: a translation does not change it.
-TWIN_FINGERS = (0.0, 0.68, 0.24, 1.0, 0.76, 0.68, 1.0, 1.0)
-
-# section -> field -> value, applied over the profile (recorded in the summary)
-DEMO_SETTINGS: dict[str, dict[str, Any]] = {
-    "motion": {"period_s": 0.008},  # the twin's fast clock: fewer cycles per simulated second
-    "collect.planar": {"side_m": 0.05, "rows": 5, "speed_mps": 0.04},
-    "collect.cone": {
-        "side_m": 0.05,
-        "grid": 3,
-        "heights": 3,
-        "height_min_m": 0.04,
-        "height_max_m": 0.13,
-        "speed_mps": 0.15,
-    },
-    "train": {
-        "batch_size": 16,
-        "lr": 1e-3,
-        "arch": "paper+coordconv+bn",
-        "input_size_px": 32,
-        "lr_patience_epochs": 3,
-        "cpu_threads": 1,
-    },
-    "controller": {
-        "coarse_speed_mps": 0.1,
-        "refine_speed_mps": 0.05,
-        "descend_speed_mps": 0.12,
-        "coarse_dz_tolerance_m": 0.02,
-        "refine_tolerance_m": 0.003,
-        "lift_m": 0.06,
-        "hold_s": 0.3,
-    },
-    "trials": {"start_height_m": 0.12, "start_offset_m": 0.02, "object_offset_m": 0.015},
-}
-
-# --yaw: the rotation families (planar-rot refines, cone-rot approaches), objects placed with a random
-# yaw inside the trained +- 30 deg, and the yaw head (no tilt to learn: the tool stays vertical)
-DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
-    "collect.planar_rot": {
-        "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0,
-    },
-    "collect.cone_rot": {
-        "side_m": 0.05, "grid": 3, "heights": 3, "height_min_m": 0.04, "height_max_m": 0.13,
-        "speed_mps": 0.15, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0, "yaw_steps": 5,
-    },
-    "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
-    "trials": {"yaw_range_deg": 20.0},
-    "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
-    # Per family, on top of [train] (held-out yaw error, bench/RESULTS.md): the rotation families need
-    # the finer input (cube planar-rot 0.0248 rad at 32 px, 0.0169 at 48; prism cone-rot 0.038 -> 0.021),
-    # and the coarse stage's yaw the rotation loss weighed up (cube cone-rot 0.027 rad at the paper's
-    # 0.01, 0.016-0.018 at 0.1; its translation median goes from 1.8 to 2.8-3.2 mm, inside 4 mm).
-    "family_train.planar_rot": {"input_size_px": 48},
-    "family_train.cone_rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
-}  # fmt: skip
+# the recipe's profiles (names in profiles/): their own tables go over the demo's --profile
+RECIPE = "demo-recipe"
+YAW_RECIPE = "demo-recipe-yaw"  # --yaw, after RECIPE
+ROT_FAMILY_TABLES = ("family_train.planar_rot", "family_train.cone_rot")
 
 
 def _changed(cfg: Any, base: Any) -> dict[str, Any]:
@@ -144,31 +93,41 @@ def _changed(cfg: Any, base: Any) -> dict[str, Any]:
     }
 
 
-def _replace_path(obj: Any, dotted: str, values: dict[str, Any]) -> Any:
-    head, _, rest = dotted.partition(".")
-    inner = getattr(obj, head)
-    new_inner = _replace_path(inner, rest, values) if rest else dataclasses.replace(inner, **values)
-    return dataclasses.replace(obj, **{head: new_inner})
+def recipe_tables(with_yaw: bool = False) -> dict[str, dict[str, dict[str, Any]]]:
+    """Recipe profile name -> its tables (section -> key -> value), in the order the demo applies them."""
+    names = (RECIPE, YAW_RECIPE) if with_yaw else (RECIPE,)
+    return {name: profile_tables(name) for name in names}
+
+
+def size_changes(sizes: DemoSizes, with_yaw: bool) -> dict[str, dict[str, Any]]:
+    """The run's sizes as profile changes: every family's dataset size, the epoch cap and patience (with
+    ``with_yaw`` the rotation families' too, which the recipe sets per family)."""
+    changes: dict[str, dict[str, Any]] = {
+        f"collect.{section}": {"samples": sizes.samples(family)} for family, section in FAMILY_FIELDS.items()
+    }
+    epochs, patience = sizes.epochs, sizes.early_stop_patience_epochs
+    if with_yaw:
+        epochs, patience = sizes.rot_epochs or epochs, sizes.rot_patience_epochs or patience
+    run = {"epochs": epochs, "early_stop_patience_epochs": patience}
+    changes["train"] = run
+    if with_yaw:
+        changes |= {table: run for table in ROT_FAMILY_TABLES}
+    return changes
 
 
 def demo_profile(
     profile: Any, sizes: DemoSizes, object_name: str | None = None, with_yaw: bool = False
 ) -> Any:
-    """The profile with DEMO_SETTINGS (and DEMO_YAW_SETTINGS), the run's sizes and (optionally) another
-    scene object."""
+    """The profile with the demo's recipe (and its --yaw part), the run's sizes and (optionally) another
+    scene object on top, each recorded in its provenance (``source_overrides``, ``source_hash``)."""
     if profile.kind != "sim":
         raise ConfigError(
             f"the demo runs on the twin only; profile {profile.name!r} has kind = {profile.kind!r}: "
             'use --profile sim (or a profile with kind = "sim")'
         )
-    for dotted, values in [*DEMO_SETTINGS.items(), *(DEMO_YAW_SETTINGS.items() if with_yaw else [])]:
-        profile = _replace_path(profile, dotted, values)
-    for family, section in FAMILY_FIELDS.items():
-        profile = _replace_path(profile, f"collect.{section}", {"samples": sizes.samples(family)})
-    epochs, patience = sizes.epochs, sizes.early_stop_patience_epochs
-    if with_yaw:
-        epochs, patience = sizes.rot_epochs or epochs, sizes.rot_patience_epochs or patience
-    profile = _replace_path(profile, "train", {"epochs": epochs, "early_stop_patience_epochs": patience})
+    for name, tables in recipe_tables(with_yaw).items():
+        profile = profile.with_overrides(tables, reason=f"the demo's recipe, profiles/{name}.toml")
+    profile = profile.with_overrides(size_changes(sizes, with_yaw), reason=f"demo preset {sizes.name!r}")
     return profile_for_object(profile, object_name)
 
 
@@ -324,8 +283,8 @@ def _finish(
         "timings_s": timings,
         "wall_s": round(time.monotonic() - started, 1),
         "with_yaw": with_yaw,
-        "settings": DEMO_SETTINGS,
-        "yaw_settings": DEMO_YAW_SETTINGS if with_yaw else None,
+        "settings": profile_tables(RECIPE),
+        "yaw_settings": profile_tables(YAW_RECIPE) if with_yaw else None,
         "family_train": {f: _changed(train_config_for(profile, f), profile.train) for f in datasets},
         "sizes": dataclasses.asdict(sizes),
     }
