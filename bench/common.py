@@ -1,9 +1,9 @@
 """Shared setup of the method benchmarks: the demo's profile, P0 on the twin, the machine line.
 
 The benchmarks use the models of a model store (default ``models/``, the shipped ones, trained by
-``python -m app demo --install-models``) and the profile they were trained under: ``sim`` with
-``app.workflows.demo.DEMO_SETTINGS``. P0 is taught from the twin's object into a scratch data root: the same
-pose the demo taught (it depends on the profile only).
+``python -m app demo --install-models``) and the profile they were trained under: ``sim`` with the
+recipe of ``profiles/demo-recipe.toml``. P0 is taught from the twin's object into a scratch data root:
+the same pose the demo taught (it depends on the profile only).
 """
 
 from __future__ import annotations
