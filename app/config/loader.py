@@ -241,7 +241,7 @@ def build(cls: type, raw: dict[str, Any], path: Path | str, prefix: str):
 
 def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path | str, key: str) -> Any:
     meta = f.metadata
-    if dataclasses.is_dataclass(hint):
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
         return build(hint, value, path, prefix=key + ".")
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
@@ -300,7 +300,7 @@ def _is_type(value: Any, hint: Any) -> bool:
     return isinstance(value, hint)
 
 
-def _check_range(v: Any, meta: dict, path: Path | str, key: str, shown: Any) -> None:
+def _check_range(v: Any, meta: Mapping[str, Any], path: Path | str, key: str, shown: Any) -> None:
     lo, hi = meta.get("min"), meta.get("max")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         lo_s = "-inf" if lo is None else lo

@@ -21,6 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -205,13 +206,11 @@ def run_demo(
         n = sizes.samples(family)
         say(f"collect {family}: {n} samples")
         ds = out / "datasets" / obj / family
-        datasets[family] = step(
-            f"collect_{family}", lambda f=family, n=n, ds=ds: _collect(profile, paths, f, n, ds, stop)
-        )
+        datasets[family] = step(f"collect_{family}", partial(_collect, profile, paths, family, n, ds, stop))
     for family in families:
         say(f"train {family}: up to {profile.train.epochs} epochs")
         ds = out / "datasets" / obj / family
-        models[family] = step(f"train_{family}", lambda f=family, ds=ds: _train(profile, paths, f, ds, stop))
+        models[family] = step(f"train_{family}", partial(_train, profile, paths, family, ds, stop))
     options = TrialOptions(
         n=sizes.trials, seed=profile.trials.seed, yaw_range_deg=profile.trials.yaw_range_deg
     )
