@@ -221,24 +221,25 @@ def repair_unlocked(dataset_dir: Path) -> RepairReport:
     bad = [(ln.problem, ln.image) for ln in lines if ln.problem]
     kept = [ln for ln in lines if ln.row is not None]
     width, height = meta["storage_size_px"]
-    image_problems = _image_problems(path, [ln.row for ln in kept], (height, width, 3))
+    image_problems = _image_problems(path, [ln.row for ln in kept if ln.row is not None], (height, width, 3))
     bad += [(p, ln.image) for ln, p in zip(kept, image_problems, strict=True) if p]
     kept = [ln for ln, p in zip(kept, image_problems, strict=True) if p is None]
     if len(kept) != len(lines) or torn:
         # rewrite the kept lines byte for byte (atomic), so their values stay exactly as written
         write_file_atomic(path / LABELS_FILE, b"".join(ln.raw + b"\n" for ln in kept))
-    listed = {ln.row["image"] for ln in kept}
+    listed = {ln.row["image"] for ln in kept if ln.row is not None}
     dropped = []
     for problem, image in bad:
-        removed = image is not None and image not in listed and (path / image).is_file()
-        if removed:
+        removed = False
+        if image is not None and image not in listed and (path / image).is_file():
             (path / image).unlink()
+            removed = True
         dropped.append(f"{problem}: dropped{' with its image' if removed else ''}")
     if torn:
         dropped.append(
             f"{LABELS_FILE}: incomplete last line ({torn} bytes) from an interrupted write: dropped"
         )
-    orphans, temps = _leftovers(path, [ln.row for ln in kept])
+    orphans, temps = _leftovers(path, [ln.row for ln in kept if ln.row is not None])
     for p in orphans:
         p.unlink(missing_ok=True)
         dropped.append(f"orphan image {IMAGES_DIR}/{p.name} (no label row lists it): removed")

@@ -23,7 +23,7 @@ from app.errors import ConfigError, HardwareError
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff")
-MJPG = cv2.VideoWriter_fourcc(*"MJPG")
+MJPG = cv2.VideoWriter.fourcc(*"MJPG")
 
 
 def fourcc_text(code: float) -> str:
@@ -207,10 +207,12 @@ class VideoFileSource(_PacedFileSource):
         return self._cap is not None
 
     def _read_next(self) -> bool:
-        ok, image = self._cap.read()
+        cap = self._cap
+        assert cap is not None  # only called while open
+        ok, image = cap.read()
         if not ok and self.loop:
-            self._cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
-            ok, image = self._cap.read()
+            cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            ok, image = cap.read()
         if not ok:
             self.ended = not self.loop
             self._image = None

@@ -80,7 +80,10 @@ class Clock(Protocol):
 class Arm(Protocol):
     """A 6-axis arm commanded by streaming TCP setpoints at the controller period."""
 
-    period_s: float  # the controller cycle (0.002 s on a UR e-Series)
+    @property
+    def period_s(self) -> float:
+        """The controller cycle (0.002 s on a UR e-Series)."""
+        ...
 
     def read_state(self) -> ArmState: ...
 

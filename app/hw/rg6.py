@@ -229,9 +229,10 @@ class RG6Gripper:
     def _check_response(self, response, what: str) -> None:
         if response.isError():
             code = getattr(response, "exception_code", None)
+            hint = _EXCEPTION_HINTS.get(code) if isinstance(code, int) else None
             raise HardwareError(
                 f"the RG6 at {self.endpoint} answered Modbus exception {code} while {what}: "
-                f"{_EXCEPTION_HINTS.get(code, 'check the unit id and the register map')}"
+                f"{hint or 'check the unit id and the register map'}"
             )
 
 

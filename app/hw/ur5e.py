@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -105,7 +105,7 @@ class UR5eArm:
         if not self._control.setTcp(self._tcp_offset):
             self._check()
             self._fault = Fault(FaultKind.REFUSED, "the controller refused setTcp")
-            self._raise_fault()
+            self._raise_fault(self._fault)
         log.info("connected to the UR5e at %s (TCP offset %s m)", self.host, self._tcp_offset[:3])
 
     def reconnect(self) -> None:
@@ -159,7 +159,7 @@ class UR5eArm:
     def servo_tcp(self, tcp_pose_in_base: np.ndarray) -> None:
         _, c = self._require()
         if self._fault is not None:
-            self._raise_fault()
+            self._raise_fault(self._fault)
         if self._cycle_start is None:
             self._cycle_start = c.initPeriod()
         pose = [float(v) for v in tcp_pose_in_base]
@@ -337,7 +337,7 @@ class UR5eArm:
     def _check(self, count_cycle: bool = False) -> None:
         """Raise the latched fault, or find a new one (then stop motion where possible and raise)."""
         if self._fault is not None:
-            self._raise_fault()
+            self._raise_fault(self._fault)
         fault = self._diagnose(count_cycle)
         if fault is not None:
             self._latch(fault)
@@ -358,12 +358,12 @@ class UR5eArm:
         self._fault = fault
         log.error("UR5e at %s: %s", self.host, fault.message)
         self.stop()
-        self._raise_fault()
+        self._raise_fault(fault)
 
-    def _raise_fault(self) -> None:
-        hint = self._fault.advice
+    def _raise_fault(self, fault: Fault) -> NoReturn:
+        hint = fault.advice
         raise HardwareError(
-            f"UR5e at {self.host}: {self._fault.message}; motion stopped. {hint[0].upper()}{hint[1:]}"
+            f"UR5e at {self.host}: {fault.message}; motion stopped. {hint[0].upper()}{hint[1:]}"
         )
 
     def _bounded(self, call: Callable[[], Any], name: str, timeout_s: float = COMMAND_TIMEOUT_S) -> Any:

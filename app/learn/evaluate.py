@@ -7,7 +7,7 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.dataset.format import write_file_atomic
 from app.errors import ModelError
@@ -15,10 +15,13 @@ from app.learn.inference import predict_stored
 from app.learn.metrics import label_spread, pose_metrics
 from app.learn.store import META_FILE, LoadedModel, ModelStore, load_model, read_metadata
 
+if TYPE_CHECKING:
+    from app.dataset.reader import TrainingData
+
 log = logging.getLogger(__name__)
 
 
-def evaluate_model(loaded: LoadedModel, data: Any) -> dict[str, Any]:
+def evaluate_model(loaded: LoadedModel, data: TrainingData) -> dict[str, Any]:
     """Metrics of ``loaded`` on every sample of ``data`` (an ``app.dataset.TrainingData``)."""
     t_pred, q_pred = predict_stored(loaded, data.images)
     report = pose_metrics(t_pred, q_pred, data.t_xyz_m, data.q_wxyz)

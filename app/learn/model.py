@@ -109,6 +109,8 @@ def parse_arch(
 class PoseNet(nn.Module):
     """Image (B, 3, S, S), normalised -> (translation (B, 3) normalised, rotation head (B, k))."""
 
+    coords: torch.Tensor  # the coordconv buffer (registered only with spec.coordconv)
+
     def __init__(self, spec: ArchSpec):
         super().__init__()
         self.spec = spec
@@ -158,6 +160,7 @@ def init_output_bias(net: PoseNet, rotation_target_mean: torch.Tensor) -> None:
     0.999) - on small datasets, most of the run.
     """
     last = net.head[-1]
+    assert isinstance(last, nn.Linear)  # the head ends in the output layer
     with torch.no_grad():
         last.bias[:3].zero_()
         last.bias[3:] = rotation_target_mean.to(last.bias)

@@ -12,8 +12,9 @@ the training labels), so the network's error geometry stays Euclidean.
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -62,15 +63,21 @@ class Normalisation:
         return cls(
             input_size_px=int(data["input_size_px"]),
             storage_size_px=(int(data["storage_size_px"][0]), int(data["storage_size_px"][1])),
-            image_mean=tuple(float(v) for v in data["image_mean"]),
-            image_std=tuple(float(v) for v in data["image_std"]),
-            t_mean_m=tuple(float(v) for v in data["t_mean_m"]),
+            image_mean=_floats3(data["image_mean"]),
+            image_std=_floats3(data["image_std"]),
+            t_mean_m=_floats3(data["t_mean_m"]),
             t_scale_m=float(data["t_scale_m"]),
             tool_mask=tuple(float(v) for v in data.get("tool_mask", ())),  # models made before: none
-            t_gain=tuple(float(v) for v in data.get("t_gain", (1.0, 1.0, 1.0))),  # before: uncalibrated
-            t_offset_m=tuple(float(v) for v in data.get("t_offset_m", (0.0, 0.0, 0.0))),
+            t_gain=_floats3(data.get("t_gain", (1.0, 1.0, 1.0))),  # before: uncalibrated
+            t_offset_m=_floats3(data.get("t_offset_m", (0.0, 0.0, 0.0))),
             yaw_gain=float(data.get("yaw_gain", 1.0)),
         )
+
+
+def _floats3(values: Iterable[Any]) -> tuple[float, float, float]:
+    """An (x, y, z) or (R, G, B) vector as floats: 3 long as computed here and as ``to_dict`` stores it
+    (a hand-edited length is not checked here, as before)."""
+    return cast("tuple[float, float, float]", tuple(float(v) for v in values))
 
 
 @functools.lru_cache(maxsize=16)  # normalise_inplace runs per frame and per batch: build each mask once
@@ -120,9 +127,9 @@ def compute_normalisation(
     return Normalisation(
         input_size_px=int(resized.shape[-1]),
         storage_size_px=(int(storage_size_px[0]), int(storage_size_px[1])),
-        image_mean=tuple(float(v) for v in mean),
-        image_std=tuple(float(v) for v in std),
-        t_mean_m=tuple(float(v) for v in t_mean),
+        image_mean=_floats3(mean),
+        image_std=_floats3(std),
+        t_mean_m=_floats3(t_mean),
         t_scale_m=max(t_scale, 1e-4),  # a constant-label set still gets a usable scale
         tool_mask=tuple(float(v) for v in tool_mask),
     )
@@ -151,7 +158,7 @@ def images_to_input(images_rgb: np.ndarray, norm: Normalisation) -> torch.Tensor
 
 def frame_to_input(frame_rgb: np.ndarray, norm: Normalisation) -> torch.Tensor:
     """A raw camera frame (H, W, 3) uint8 -> (1, 3, S, S): to_storage first, exactly as the writer does."""
-    stored = to_storage(frame_rgb, size=tuple(norm.storage_size_px))
+    stored = to_storage(frame_rgb, size=norm.storage_size_px)
     return images_to_input(stored[None], norm)
 
 

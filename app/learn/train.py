@@ -36,6 +36,7 @@ from app.learn.trainstate import Run, TrainResult, evaluate_prepared, load_resum
 
 if TYPE_CHECKING:
     from app.config.schema import TrainConfig
+    from app.dataset.reader import TrainingData
 
 log = logging.getLogger(__name__)
 
@@ -101,7 +102,7 @@ def train_from_dirs(
 
 
 def train_model(
-    data: Any,
+    data: TrainingData,
     cfg: TrainConfig,
     model_dir: str | os.PathLike,
     *,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -18,6 +18,9 @@ from app.learn.preprocess import (
     translation_to_target,
 )
 from app.learn.rotations import encode_rotation, yaw_of_quats
+
+if TYPE_CHECKING:
+    from app.dataset.reader import TrainingData
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +73,7 @@ class PreparedData:
 
 
 def prepare(
-    data: Any,
+    data: TrainingData,
     input_size_px: int,
     rotation: str,
     val_fraction: float,

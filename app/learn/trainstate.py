@@ -28,6 +28,7 @@ from app.learn.trainset import PreparedData
 
 if TYPE_CHECKING:
     from app.config.schema import TrainConfig
+    from app.dataset.reader import TrainingData
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +126,7 @@ class Run:
     cfg: TrainConfig
     spec: ArchSpec
     prep: PreparedData
-    data: Any  # app.dataset.TrainingData
+    data: TrainingData
     net: PoseNet
     optimizer: torch.optim.Optimizer
     folder: Path

@@ -11,6 +11,7 @@ import logging
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.geometry import rot_z
 from app.sim import mjcf_arm as arm
 from app.sim import textures as tx
@@ -30,7 +31,7 @@ def object_joint_name(spec: ObjectSpec) -> str:
     return f"{spec.name}_free"
 
 
-def _light_xml(profile) -> str:
+def _light_xml(profile: Profile) -> str:
     """A directional key light from ``light_pos_m`` toward the object's place, no shadows.
 
     Directional, because MuJoCo lights per vertex: a spot on the big table box would need many quads
@@ -50,7 +51,7 @@ def _light_xml(profile) -> str:
     )
 
 
-def _object_xml(profile, spec: ObjectSpec) -> str:
+def _object_xml(profile: Profile, spec: ObjectSpec) -> str:
     x, y = profile.scene.object_xy_m
     yaw = np.radians(profile.scene.object_yaw_deg)
     quat = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
@@ -61,7 +62,7 @@ def _object_xml(profile, spec: ObjectSpec) -> str:
     )
 
 
-def build_mjcf(profile, render_size_px: tuple[int, int]) -> tuple[str, list[tx.TextureSpec]]:
+def build_mjcf(profile: Profile, render_size_px: tuple[int, int]) -> tuple[str, list[tx.TextureSpec]]:
     """The MJCF text and the textures to write into the compiled model.
 
     ``render_size_px`` is the largest (width, height) the camera will render: the offscreen buffer.
@@ -106,7 +107,7 @@ def build_mjcf(profile, render_size_px: tuple[int, int]) -> tuple[str, list[tx.T
     return xml, list(spec.textures)
 
 
-def compile_model(profile, render_size_px: tuple[int, int], seed: int):
+def compile_model(profile: Profile, render_size_px: tuple[int, int], seed: int):
     """Compile the generated MJCF into an ``mujoco.MjModel`` with the code-generated textures."""
     import mujoco
 

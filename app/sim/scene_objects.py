@@ -96,7 +96,9 @@ def _hex_prism_mesh(size_m: tuple[float, float, float]) -> str:
     half_h = size_m[2] / 2
     angles = np.arange(7) * np.pi / 3
     ring = np.stack([circum * np.cos(angles), circum * np.sin(angles)], axis=1)
-    verts, uvs, faces = [], [], []
+    verts: list[tuple[float, float, float]] = []
+    uvs: list[tuple[float, float]] = []
+    faces: list[tuple[int, int, int]] = []
     for k in range(6):
         base = len(verts)
         for (x, y), u in ((ring[k], k / 6), (ring[k + 1], (k + 1) / 6)):

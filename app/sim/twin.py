@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import ConfigError
 from app.sim import mjcf_arm as arm
 from app.sim.mjcf import compile_model, object_body_name, object_joint_name
@@ -74,7 +75,7 @@ def _index(model: mujoco.MjModel, spec: ObjectSpec) -> TwinIndex:
 class TwinPhysics:
     """Model, data, lock and the per-period step. Not a device itself: the devices share it."""
 
-    def __init__(self, profile, render_size_px: tuple[int, int], seed: int) -> None:
+    def __init__(self, profile: Profile, render_size_px: tuple[int, int], seed: int) -> None:
         self.profile = profile
         self.object = object_spec(profile.scene.object)
         self.model = compile_model(profile, render_size_px, seed)

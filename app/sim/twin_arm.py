@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import HardwareError, PlanningError, SafetyError
 from app.geometry import invert, matrix_to_pose, pose_to_matrix
 from app.hw.contracts import ArmState
@@ -29,7 +30,7 @@ MAX_SERVO_JUMP_RAD = 0.3
 class TwinArm:
     """Implements ``app.hw.contracts.Arm`` on the twin's physics."""
 
-    def __init__(self, physics, clock, profile, on_close: Callable[[], None] | None = None) -> None:
+    def __init__(self, physics, clock, profile: Profile, on_close: Callable[[], None] | None = None) -> None:
         self._physics = physics
         self._on_close = on_close  # the cell closes the arm last: it stops the clock too
         self._clock = clock

@@ -18,6 +18,7 @@ import threading
 import mujoco
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import HardwareError
 from app.hw.contracts import Frame
 
@@ -133,7 +134,7 @@ class FrameRenderer:
 class TwinCamera:
     """Implements ``app.hw.contracts.Camera`` on the twin."""
 
-    def __init__(self, physics, clock, profile, size_px: tuple[int, int], seed: int) -> None:
+    def __init__(self, physics, clock, profile: Profile, size_px: tuple[int, int], seed: int) -> None:
         self.width_px, self.height_px = int(size_px[0]), int(size_px[1])
         self._physics = physics
         self._clock = clock
@@ -187,7 +188,9 @@ class TwinCamera:
                 f"no camera frame newer than #{seq} within {timeout_s:.2f} s: the twin camera is "
                 "closed or the CPU cannot keep up; check camera.fps and the machine load"
             )
-        return self._latest
+        frame = self._latest
+        assert frame is not None  # newer() held, and a published frame is never withdrawn
+        return frame
 
     def close(self) -> None:
         self._closed = True

@@ -13,6 +13,7 @@ import logging
 import mujoco
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import HardwareError, SafetyError
 from app.hw.contracts import GripperState
 from app.sim import mjcf_arm
@@ -28,7 +29,7 @@ REST_PERIODS = 10  # ... for this many control periods in a row (20 ms at 500 Hz
 class TwinGripper:
     """Implements ``app.hw.contracts.Gripper`` on the twin's physics."""
 
-    def __init__(self, physics, clock, profile) -> None:
+    def __init__(self, physics, clock, profile: Profile) -> None:
         g = profile.gripper
         self._physics = physics
         self._clock = clock

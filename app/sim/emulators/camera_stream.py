@@ -167,9 +167,11 @@ class MjpegStreamServer:
     # --- clients ----------------------------------------------------------------------------------------
 
     def _accept_loop(self) -> None:
+        listener = self._listener
+        assert listener is not None  # start() binds before it starts this loop
         while not self._stop.is_set():
             try:
-                conn, peer = self._listener.accept()
+                conn, peer = listener.accept()
             except TimeoutError:
                 continue
             except OSError:

@@ -12,6 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import ConfigError
 from app.geometry import matrix_to_pose
 from app.kinematics import ur5e
@@ -74,7 +75,7 @@ class TwinBackend:
 
     name = "twin"
 
-    def __init__(self, profile, camera_size_px: tuple[int, int] | None = None):
+    def __init__(self, profile: Profile, camera_size_px: tuple[int, int] | None = None):
         import dataclasses
 
         from app.sim import build_twin_cell
@@ -117,7 +118,7 @@ class TwinBackend:
         self._cell.close()
 
 
-def build_backend(name: str, profile, camera_size_px: tuple[int, int] | None = None) -> ArmBackend:
+def build_backend(name: str, profile: Profile, camera_size_px: tuple[int, int] | None = None) -> ArmBackend:
     if name == "kinematic":
         return KinematicBackend(np.asarray(profile.arm.home_joints_rad, dtype=float))
     if name == "twin":

@@ -309,7 +309,7 @@ def _move_path(sc: ControlScript, ctrl) -> None:
     ctrl.runtime_error("path moves (command 45) are not emulated: use single moveL/moveJ calls")
 
 
-REALTIME: dict[int, Callable[[ControlScript, object], None]] = {
+REALTIME: dict[int, Callable[[ControlScript, URController], None]] = {
     6: _hold,  # forceMode: the emulator just holds the pose
     9: _speed_j,
     10: _speed_l,
@@ -323,7 +323,7 @@ REALTIME: dict[int, Callable[[ControlScript, object], None]] = {
     **{cmd: lambda sc, ctrl: None for cmd in range(66, 72)},  # mass matrix, Jacobian...: no-ops on 5.15
 }
 
-COMMANDS: dict[int, Callable[[ControlScript, object], Wait | None]] = {
+COMMANDS: dict[int, Callable[[ControlScript, URController], Wait | None]] = {
     1: _move_j,
     2: _move_j_ik,
     3: _move_l,

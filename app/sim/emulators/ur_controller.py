@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from typing import SupportsFloat, SupportsInt, cast
 
 import numpy as np
 
@@ -51,9 +52,10 @@ class Registers:
 
     def write_input(self, name: str, value: object) -> None:
         if name.startswith("input_int_register_"):
-            self.in_int[int(name.rsplit("_", 1)[1])] = int(value)
+            # an INT32 / DOUBLE register field: the wire decodes it to a number
+            self.in_int[int(name.rsplit("_", 1)[1])] = int(cast(SupportsInt, value))
         elif name.startswith("input_double_register_"):
-            self.in_double[int(name.rsplit("_", 1)[1])] = float(value)
+            self.in_double[int(name.rsplit("_", 1)[1])] = float(cast(SupportsFloat, value))
         else:
             self.in_other[name] = value
 

@@ -49,7 +49,7 @@ class UREmulatorProcess:
             str(unlock_delay_s),
             *extra_args,
         ]
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen[str] | None = None
         self.ready: dict = {}
         self._events: queue.Queue = queue.Queue()
         self._log = tempfile.NamedTemporaryFile(prefix="ur-emulator-", suffix=".log", delete=False)  # noqa: SIM115
@@ -93,7 +93,8 @@ class UREmulatorProcess:
             )
         return self
 
-    def _read_events(self, proc: subprocess.Popen) -> None:
+    def _read_events(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None  # started with stdout=PIPE
         for line in proc.stdout:
             try:
                 self._events.put(json.loads(line))
@@ -121,10 +122,12 @@ class UREmulatorProcess:
 
     # ----- fault switches ------------------------------------------------------------------------------
     def command(self, line: str, timeout_s: float = COMMAND_TIMEOUT_S) -> dict:
-        if not self.alive:
+        proc = self.proc
+        if proc is None or not self.alive:
             raise HardwareError(f"the UR emulator on {self.host} is not running")
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
+        assert proc.stdin is not None  # started with stdin=PIPE
+        proc.stdin.write(line + "\n")
+        proc.stdin.flush()
         event = self._next_event(timeout_s)
         if event.get("event") == "error":
             raise HardwareError(f"UR emulator refused {line!r}: {event.get('error')}")
@@ -171,6 +174,7 @@ class UREmulatorProcess:
         proc = self.proc
         if proc is not None:
             try:
+                assert proc.stdin is not None  # started with stdin=PIPE
                 proc.stdin.close()  # the emulator exits on end of input
                 proc.wait(timeout=5)
             except (subprocess.TimeoutExpired, OSError):

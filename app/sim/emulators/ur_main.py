@@ -26,10 +26,12 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 
 from app.config.loader import load_profile
+from app.config.schema import Profile
 from app.errors import AppError, ConfigError
 from app.sim.emulators.camera_twin import DEFAULT_CAMERA_PORT, parse_size, start_twin_camera
 from app.sim.emulators.entry import run_main
@@ -210,7 +212,7 @@ def _watch_parent(stop: threading.Event) -> None:
 
 
 def _start_threads(ctrl: URController, hub: RTDEHub, listeners: dict, stop: threading.Event) -> None:
-    targets = [
+    targets: list[tuple[Callable[..., None], tuple[object, ...]]] = [
         (hub.serve, (listeners["rtde"], stop)),
         (serve_dashboard, (listeners["dashboard"], ctrl, stop)),
         (serve_script_port, (listeners["script"], ctrl, stop)),
@@ -268,14 +270,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _camera_size_px(args: argparse.Namespace, profile) -> tuple[int, int] | None:
+def _camera_size_px(args: argparse.Namespace, profile: Profile) -> tuple[int, int] | None:
     """The wrist camera stream's (width, height), or None without one (kinematic, --camera-port 0)."""
     if args.backend != "twin" or not args.camera_port:
         return None
     return args.camera_size or (profile.camera.width_px, profile.camera.height_px)
 
 
-def _start_camera(args: argparse.Namespace, address: str, profile, backend):
+def _start_camera(args: argparse.Namespace, address: str, profile: Profile, backend):
     """Start the twin's wrist camera stream, or return None when there is none."""
     size = _camera_size_px(args, profile)
     twin_cell = getattr(backend, "twin_cell", None)

@@ -14,10 +14,15 @@ import socket
 import struct
 import threading
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from app.sim.emulators import ur_rtde_wire as wire
 from app.sim.emulators.ur_controller import CONTROLLER_VERSION
 from app.sim.emulators.ur_snapshot import field_reader
+
+if TYPE_CHECKING:
+    from app.sim.emulators.ur_controller import URController
 
 log = logging.getLogger(__name__)
 
@@ -25,11 +30,11 @@ SEND_TIMEOUT_S = 1.0  # a client that stops reading for this long is dropped rat
 
 
 class RTDEConnection:
-    def __init__(self, sock: socket.socket, hub: RTDEHub):
+    def __init__(self, sock: _BlockingReads, hub: RTDEHub):
         self.sock, self.hub = sock, hub
         self.send_lock = threading.Lock()
         self.output: wire.Recipe | None = None
-        self.readers: list = []
+        self.readers: list[Callable[[URController, dict[str, object]], object]] = []
         self.inputs: dict[int, wire.Recipe] = {}
         self.next_input_id = 1
         self.next_output_id = 1
@@ -129,7 +134,7 @@ class RTDEConnection:
 class RTDEHub:
     """All RTDE connections of one emulator: input ownership and the per-cycle stream."""
 
-    def __init__(self, controller):
+    def __init__(self, controller: URController):
         self.controller = controller
         self._lock = threading.Lock()
         self._connections: list[RTDEConnection] = []
@@ -177,6 +182,7 @@ class RTDEHub:
             snapshot = ctrl.snapshot
             for conn in due:
                 recipe = conn.output
+                assert recipe is not None  # started: it has a valid output recipe
                 values = wire.flatten([read(ctrl, snapshot) for read in conn.readers])
                 body = bytes([recipe.recipe_id]) + recipe.layout.pack(*values)
                 packets.append((conn, wire.pack_message(wire.MSG_DATA, body)))
@@ -197,5 +203,5 @@ class _BlockingReads:
             except TimeoutError:
                 continue
 
-    def __getattr__(self, name: str):
+    def __getattr__(self, name: str) -> Any:
         return getattr(self._sock, name)

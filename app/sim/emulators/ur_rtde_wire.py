@@ -8,10 +8,10 @@ also what the client uses to decode (it never reads back the type names we retur
 from __future__ import annotations
 
 import re
-import socket
 import struct
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol
 
 MSG_PROTOCOL_VERSION = ord("V")
 MSG_CONTROLLER_VERSION = ord("v")
@@ -128,7 +128,13 @@ def pack_message(msg_type: int, payload: bytes = b"") -> bytes:
     return HEADER.pack(HEADER.size + len(payload), msg_type) + payload
 
 
-def recv_exact(sock: socket.socket, count: int) -> bytes:
+class Readable(Protocol):
+    """What the framing reads from: a socket, or the server's socket wrapper."""
+
+    def recv(self, count: int, /) -> bytes: ...
+
+
+def recv_exact(sock: Readable, count: int) -> bytes:
     """Read exactly ``count`` bytes; ConnectionError when the peer closes first."""
     chunks, remaining = [], count
     while remaining:
@@ -140,7 +146,7 @@ def recv_exact(sock: socket.socket, count: int) -> bytes:
     return b"".join(chunks)
 
 
-def read_message(sock: socket.socket) -> tuple[int, bytes]:
+def read_message(sock: Readable) -> tuple[int, bytes]:
     size, msg_type = HEADER.unpack(recv_exact(sock, HEADER.size))
     if size < HEADER.size:
         raise ConnectionError(f"malformed RTDE header: size {size} is smaller than the header")

@@ -7,6 +7,10 @@ once; the cycle updates the moving ones in place. Registers are read live under 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from app.sim.emulators.ur_controller import URController
 
 JOINT_RUNNING_MODE = 253
 
@@ -60,7 +64,7 @@ def update_snapshot(snapshot: dict[str, object], moving: dict[str, object]) -> N
     snapshot.update(moving)
 
 
-def field_reader(name: str) -> Callable[[object, dict[str, object]], object]:
+def field_reader(name: str) -> Callable[[URController, dict[str, object]], object]:
     """A reader for one output field, resolved once per recipe: ``reader(ctrl, snapshot) -> value``.
 
     Registers are read live from ``ctrl.regs`` (call it under the controller lock).
