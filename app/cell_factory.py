@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from app.config.schema import Profile
 from app.errors import ConfigError, HardwareError
 from app.hw.contracts import Cell
 
@@ -41,7 +42,7 @@ class MonotonicClock:
         time.sleep(max(0.0, duration_s))
 
 
-def profile_for_object(profile: Any, object_name: str | None) -> Any:
+def profile_for_object(profile: Profile, object_name: str | None) -> Any:
     """The profile whose twin shows ``object_name`` (one of the twin's objects); as it is on the real cell,
     whose scene is whatever stands on the table. A command naming another object than the profile's
     ``scene.object`` must not run the twin's cube against a prism's P0 and models."""
@@ -67,7 +68,7 @@ class OpenedCell(Cell):
     twin: Any = None
 
 
-def open_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> OpenedCell:
+def open_cell(profile: Profile, image_size_px: tuple[int, int] | None = None) -> OpenedCell:
     """The twin (rendering at ``image_size_px``, default the camera's) or the connected real cell."""
     if profile.kind == "sim":
         from app.sim import build_twin_cell
@@ -95,7 +96,7 @@ def open_cell(profile: Any, image_size_px: tuple[int, int] | None = None) -> Ope
     return OpenedCell(clock=MonotonicClock(), kind="real", **opened)
 
 
-def device_address(profile: Any, name: str) -> str:
+def device_address(profile: Profile, name: str) -> str:
     """Where a real device of ``profile`` is expected, as an operator would look for it."""
     if name == "arm":
         return f"UR5e at {profile.arm.host}"
@@ -108,7 +109,7 @@ def device_address(profile: Any, name: str) -> str:
     raise ConfigError(f"unknown cell device {name!r}: choose one of {', '.join(REAL_DEVICES)}")
 
 
-def connect_device(profile: Any, name: str) -> Any:
+def connect_device(profile: Profile, name: str) -> Any:
     """Connect one real device (``arm``, ``gripper`` or ``camera``) of ``profile``.
 
     Errors name the device and its address and keep the driver's reason: HardwareError when it does not
@@ -123,7 +124,7 @@ def connect_device(profile: Any, name: str) -> Any:
         raise HardwareError(f"{what} did not connect: {exc}") from exc
 
 
-def _connect_arm(profile: Any) -> Any:
+def _connect_arm(profile: Profile) -> Any:
     from app.hw.ur5e import UR5eArm
 
     arm = UR5eArm(profile.arm, profile.motion)
@@ -131,7 +132,7 @@ def _connect_arm(profile: Any) -> Any:
     return arm
 
 
-def _connect_gripper(profile: Any) -> Any:
+def _connect_gripper(profile: Profile) -> Any:
     from app.hw.rg6 import RG6Gripper
 
     gripper = RG6Gripper(profile.gripper)
@@ -139,7 +140,7 @@ def _connect_gripper(profile: Any) -> Any:
     return gripper
 
 
-def _open_camera(profile: Any) -> Any:
+def _open_camera(profile: Profile) -> Any:
     from app.hw.opencv_camera import OpenCvCamera
 
     return OpenCvCamera(profile.camera).open()

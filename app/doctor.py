@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from app.cell_factory import REAL_DEVICES, MonotonicClock, connect_device, device_address, open_cell
+from app.config.schema import Profile
 from app.control.motion.cartesian import CartesianMotion
 from app.control.motion.safety import SafeArm, SafetyFilter
 from app.errors import AppError, HardwareError
@@ -79,7 +80,9 @@ class DoctorReport:
                 "devices": {d.device: d.to_dict() for d in self.devices}}  # fmt: skip
 
 
-def run_doctor(profile: Any, move: bool = False, camera_window_s: float = CAMERA_WINDOW_S) -> DoctorReport:
+def run_doctor(
+    profile: Profile, move: bool = False, camera_window_s: float = CAMERA_WINDOW_S
+) -> DoctorReport:
     """Open every device of ``profile`` separately, check it (and move it with ``move``), close it."""
     if profile.kind == "sim":
         cell = open_cell(profile)
@@ -109,7 +112,7 @@ def run_doctor(profile: Any, move: bool = False, camera_window_s: float = CAMERA
 
 
 def diagnose_cell(
-    cell: Cell, profile: Any, move: bool = False, checks: list[DeviceCheck] | None = None,
+    cell: Cell, profile: Profile, move: bool = False, checks: list[DeviceCheck] | None = None,
     camera_window_s: float = CAMERA_WINDOW_S,
 ) -> DoctorReport:  # fmt: skip
     """The doctor's checks on an open cell (nothing is closed here)."""
@@ -121,7 +124,7 @@ def diagnose_cell(
 
 
 def _check_devices(
-    devices: dict[str, Any], profile: Any, move: bool, checks: list[DeviceCheck], window_s: float
+    devices: dict[str, Any], profile: Profile, move: bool, checks: list[DeviceCheck], window_s: float
 ) -> None:
     by_name = {c.device: c for c in checks}
     steps = (
@@ -145,7 +148,7 @@ def _check_devices(
 # --- arm -------------------------------------------------------------------------------------------------
 
 
-def check_arm(arm: Any, profile: Any, check: DeviceCheck, move: bool) -> None:
+def check_arm(arm: Any, profile: Profile, check: DeviceCheck, move: bool) -> None:
     state = arm.read_state()
     check.info.update(
         robot_mode=state.robot_mode, safety_status=state.safety_status,
@@ -184,7 +187,7 @@ def dashboard_info(host: str, timeout_s: float) -> dict[str, str]:
         return {"dashboard_error": f"the dashboard of {host} did not answer ({exc})"}
 
 
-def move_arm_up_and_back(arm: Any, profile: Any, attempts: int = MOVE_ATTEMPTS) -> dict[str, Any]:
+def move_arm_up_and_back(arm: Any, profile: Profile, attempts: int = MOVE_ATTEMPTS) -> dict[str, Any]:
     """5 mm straight up and back through SafeArm + CartesianMotion, slowly.
 
     A move stopped by the control-loop watchdog (this PC missed the 500 Hz deadline) is tried again from
@@ -231,7 +234,7 @@ def _move_result(start: np.ndarray, there: Any, back: Any, stops: list[str]) -> 
 # --- gripper ---------------------------------------------------------------------------------------------
 
 
-def check_gripper(gripper: Any, profile: Any, check: DeviceCheck, move: bool) -> None:
+def check_gripper(gripper: Any, profile: Profile, check: DeviceCheck, move: bool) -> None:
     info = getattr(gripper, "info", None)
     if info is not None:
         check.info.update(product=info.product, firmware=info.firmware, serial=info.serial)
@@ -251,7 +254,7 @@ def check_gripper(gripper: Any, profile: Any, check: DeviceCheck, move: bool) ->
             check.fail(f"{check.address}: {check.move['message']}")
 
 
-def open_close(gripper: Any, profile: Any) -> dict[str, Any]:
+def open_close(gripper: Any, profile: Profile) -> dict[str, Any]:
     """Open, close by ``GRIP_CLOSE_BY_MM`` and open again; every width is checked against its target."""
     force = min(profile.gripper.grip_force_n, gripper.max_force_n)
     open_mm = min(profile.gripper.open_width_mm, gripper.max_width_mm)
@@ -271,7 +274,7 @@ def open_close(gripper: Any, profile: Any) -> dict[str, Any]:
 # --- camera ----------------------------------------------------------------------------------------------
 
 
-def check_camera(camera: Any, clock: Any, profile: Any, check: DeviceCheck, window_s: float) -> None:
+def check_camera(camera: Any, clock: Any, profile: Profile, check: DeviceCheck, window_s: float) -> None:
     health = getattr(camera, "health", None)
     if callable(health):
         h = health()

@@ -15,11 +15,11 @@ import argparse
 import sys
 import threading
 from pathlib import Path
-from typing import Any
 
 from app.cli.collect_cmd import EXIT_INTERRUPTED, sigint_sets
 from app.cli.output import add_common, emit
 from app.config import load_profile
+from app.config.schema import Profile
 from app.control.trials import TrialOptions, TrialProgress
 from app.control.trials.log import summary_markdown
 from app.errors import ConfigError
@@ -59,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _options(args: argparse.Namespace, profile: Any) -> TrialOptions:
+def _options(args: argparse.Namespace, profile: Profile) -> TrialOptions:
     if args.n < 1:
         raise ConfigError(f"--n {args.n} must be at least 1")
     yaw = profile.trials.yaw_range_deg if args.yaw_range is None else args.yaw_range

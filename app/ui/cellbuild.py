@@ -20,6 +20,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from app.cell_factory import MonotonicClock, connect_device, device_address, open_cell
+from app.config.schema import Profile
 from app.errors import AppError, HardwareError
 from app.hw.contracts import ArmState, Cell, Frame, GripperState
 from app.ui.frame_relay import FrameRelay
@@ -54,20 +55,20 @@ class SessionCell:
             self.links[name] = DeviceLink("closed", "")
 
 
-def realtime_profile(profile: Any) -> Any:
+def realtime_profile(profile: Profile) -> Any:
     """The twin profile on the wall-clock pace (the UI never runs the fast clock)."""
     return profile.with_overrides(
         {"sim": {"clock": "realtime"}}, reason="the UI runs the twin on the wall clock"
     )
 
 
-def build_session_cell(profile: Any, stop_event: threading.Event) -> SessionCell:
+def build_session_cell(profile: Profile, stop_event: threading.Event) -> SessionCell:
     if profile.kind == "sim":
         return _build_twin(profile, stop_event)
     return _connect_real(profile, stop_event)
 
 
-def _build_twin(profile: Any, stop_event: threading.Event) -> SessionCell:
+def _build_twin(profile: Profile, stop_event: threading.Event) -> SessionCell:
     opened = open_cell(realtime_profile(profile), image_size_px=render_size_px(profile))
     gate = HaltableArm(opened.arm, stop_event)
     camera = FrameRelay(opened.camera)  # no control loop renders a twin frame in its own thread
@@ -78,7 +79,7 @@ def _build_twin(profile: Any, stop_event: threading.Event) -> SessionCell:
     return SessionCell(cell, gate, links)
 
 
-def _connect_real(profile: Any, stop_event: threading.Event) -> SessionCell:
+def _connect_real(profile: Profile, stop_event: threading.Event) -> SessionCell:
     """Each device on its own (``app.cell_factory.connect_device``), in the factory's order."""
     links: dict[str, DeviceLink] = {}
     devices = {}
@@ -103,7 +104,7 @@ class _Offline:
 
     what = "device"
 
-    def __init__(self, reason: str, profile: Any) -> None:
+    def __init__(self, reason: str, profile: Profile) -> None:
         self.reason = reason
         self.profile = profile
 
@@ -122,7 +123,7 @@ class _Offline:
 class OfflineArm(_Offline):
     what = "arm"
 
-    def __init__(self, reason: str, profile: Any) -> None:
+    def __init__(self, reason: str, profile: Profile) -> None:
         super().__init__(reason, profile)
         self.period_s = float(profile.motion.period_s)
 
@@ -142,7 +143,7 @@ class OfflineArm(_Offline):
 class OfflineGripper(_Offline):
     what = "gripper"
 
-    def __init__(self, reason: str, profile: Any) -> None:
+    def __init__(self, reason: str, profile: Profile) -> None:
         super().__init__(reason, profile)
         self.max_width_mm = float(profile.gripper.max_width_mm)
         self.max_force_n = float(profile.gripper.max_force_n)
@@ -157,7 +158,7 @@ class OfflineGripper(_Offline):
 class OfflineCamera(_Offline):
     what = "camera"
 
-    def __init__(self, reason: str, profile: Any) -> None:
+    def __init__(self, reason: str, profile: Profile) -> None:
         super().__init__(reason, profile)
         self.width_px = int(profile.camera.width_px)
         self.height_px = int(profile.camera.height_px)

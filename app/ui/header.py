@@ -8,19 +8,20 @@ from typing import Any
 from rich.text import Text
 from textual.widgets import Static
 
+from app.config.schema import Profile
 from app.ui.cellbuild import DEVICES
 from app.ui.keys import STOP_KEYS_TEXT
 
 LINK_STYLE = {"connected": "bold green", "connecting": "yellow", "offline": "bold red", "closed": "dim"}
 
 
-def kind_badge(profile: Any) -> Text:
+def kind_badge(profile: Profile) -> Text:
     if profile.kind == "real":
         return Text(" REAL ROBOT ", style="bold white on red")
     return Text(" TWIN ", style="bold black on green")
 
 
-def header_text(profile: Any, links: dict[str, Any], snapshot: Any, job: Any, fps: float = 0.0) -> Text:
+def header_text(profile: Profile, links: dict[str, Any], snapshot: Any, job: Any, fps: float = 0.0) -> Text:
     """Two lines: the cell (badge, profile) and the job; then each device link and the robot's state."""
     text = Text.assemble(kind_badge(profile), " profile ", (profile.name, "bold"))
     if profile.kind == "real":
@@ -68,7 +69,7 @@ class StatusHeader(Static):
     StatusHeader.-real { background: $error 30%; }
     """
 
-    def show(self, profile: Any, links: dict[str, Any], snapshot: Any, job: Any) -> None:
+    def show(self, profile: Profile, links: dict[str, Any], snapshot: Any, job: Any) -> None:
         fps = 0.0 if snapshot is None else snapshot.camera_fps
         self.set_class(profile.kind == "real", "-real")
         text = header_text(profile, links, snapshot, job, fps)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import AppError
-from app.hw.contracts import ArmState, Frame, GripperState
+from app.hw.contracts import ArmState, Cell, Frame, GripperState
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +39,7 @@ class CellSnapshot:
 class CellMonitor:
     """Reads the devices of ``cell`` every ``period_s`` in its own thread."""
 
-    def __init__(self, cell: Any, period_s: float = MONITOR_PERIOD_S) -> None:
+    def __init__(self, cell: Cell, period_s: float = MONITOR_PERIOD_S) -> None:
         self._cell = cell
         self.period_s = period_s
         self._snapshot = CellSnapshot(wall_s=time.monotonic())

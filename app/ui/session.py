@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.control.motion.cartesian import CartesianMotion, MoveResult
 from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS
 from app.control.motion.safety import SafeArm, SafetyFilter
@@ -60,7 +61,7 @@ class Session:
 
     def __init__(
         self,
-        profile: Any,
+        profile: Profile,
         data_root: str | Path = DEFAULT_DATA_ROOT,
         models_root: str | Path = "models",
         trials_root: str | Path | None = None,

@@ -7,13 +7,16 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from app.workflows.trials import StageFamilies, TrialsOutcome
 from app.workflows.trials import run_trials as run_batch
 from app.workflows.trials import trial_log_path as workflow_log_path
+
+if TYPE_CHECKING:  # the session imports these jobs
+    from app.ui.session import Session
 
 log = logging.getLogger(__name__)
 
@@ -31,11 +34,11 @@ class TrialLive:
     predictions: int = 0
 
 
-def trial_log_path(session: Any, object_name: str) -> Path:
+def trial_log_path(session: Session, object_name: str) -> Path:
     return workflow_log_path(session.paths, object_name)
 
 
-def planned_models(session: Any, object_name: str, rotation: bool) -> list[str]:
+def planned_models(session: Session, object_name: str, rotation: bool) -> list[str]:
     """One line per stage model a batch would load: family, folder, when trained, validation error."""
     from app.errors import AppError
     from app.learn.store import ModelStore, read_metadata
@@ -62,7 +65,7 @@ def planned_models(session: Any, object_name: str, rotation: bool) -> list[str]:
 
 
 def run_trials(
-    session: Any, object_name: str, n: int, yaw_range_deg: float, seed: int, rotation: bool = False,
+    session: Session, object_name: str, n: int, yaw_range_deg: float, seed: int, rotation: bool = False,
     refine: bool = True, fusion: bool | None = None, confirm: Any = None,
 ) -> TrialsOutcome:  # fmt: skip
     """Run ``n`` trials on the session's cell; the stop key brakes and ends the batch.

@@ -9,7 +9,7 @@ import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.control.p0 import P0
 from app.dataset import CheckReport, check_dataset
@@ -22,13 +22,16 @@ from app.workflows.p0_store import p0_path, read_p0_file
 from app.workflows.teach import teach
 from app.workflows.train import train
 
+if TYPE_CHECKING:  # the session imports these jobs
+    from app.ui.session import Session
+
 log = logging.getLogger(__name__)
 
 
 # --- Teach ----------------------------------------------------------------------------------------------
 
 
-def list_objects(session: Any) -> list[str]:
+def list_objects(session: Session) -> list[str]:
     """Objects with a taught P0 under the data root, plus the twin's scene object."""
     names = {p.parent.name for p in (session.data_root / "objects").glob("*/p0.json")}
     if session.twin is not None:
@@ -36,19 +39,19 @@ def list_objects(session: Any) -> list[str]:
     return sorted(names)
 
 
-def require_twin_object(session: Any, object_name: str) -> None:
+def require_twin_object(session: Session, object_name: str) -> None:
     """The twin shows another object than the job names: refused, naming the fix."""
     if session.connected:
         require_shown_object(session.cell, object_name)
 
 
-def current_p0(session: Any, object_name: str) -> P0 | None:
+def current_p0(session: Session, object_name: str) -> P0 | None:
     path = p0_path(session.data_root, object_name)
     return read_p0_file(path) if path.is_file() else None
 
 
 def save_p0_here(
-    session: Any, object_name: str, grasp_depth_m: float, open_mm: float, from_object: bool = False
+    session: Session, object_name: str, grasp_depth_m: float, open_mm: float, from_object: bool = False
 ) -> tuple[P0, Path]:
     """Teach P0 from the arm's current TCP pose (or, on the twin, above the object's true pose)."""
     require_twin_object(session, object_name)
@@ -64,7 +67,7 @@ def save_p0_here(
 # --- Doctor -------------------------------------------------------------------------------------------
 
 
-def doctor_job(session: Any, move: bool = False) -> Any:
+def doctor_job(session: Session, move: bool = False) -> Any:
     """``python -m app doctor`` on the session's open cell: each device checked (``move``: the arm 5 mm
     up and back, the gripper open-close-open). Returns ``app.doctor.DoctorReport``."""
     from app.doctor import diagnose_cell
@@ -109,7 +112,7 @@ class DatasetEntry:
         return f"{self.object}/{self.family}/{self.run_id}  {self.samples}/{self.requested}  {state}"
 
 
-def list_datasets(session: Any) -> list[DatasetEntry]:
+def list_datasets(session: Session) -> list[DatasetEntry]:
     """Every collection run (and other dataset) under ``DATA_ROOT/datasets``, newest last."""
     entries = []
     for meta_path in sorted((session.data_root / "datasets").glob("*/*/*/meta.json")):
@@ -136,7 +139,7 @@ def _count_lines(path: Path) -> int:
 
 
 def run_collection(
-    session: Any, object_name: str, family: str, samples: int | None, seed: int = 0,
+    session: Session, object_name: str, family: str, samples: int | None, seed: int = 0,
     resume_dir: str | os.PathLike | None = None,
 ) -> CollectOutcome:  # fmt: skip
     """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable."""
@@ -159,7 +162,7 @@ def run_collection(
         return job.result
 
 
-def check_dataset_job(session: Any, dataset_dir: str | os.PathLike) -> CheckReport:
+def check_dataset_job(session: Session, dataset_dir: str | os.PathLike) -> CheckReport:
     """``dataset check``: read every label and image of a run."""
     with session.jobs.run("check", motion=False) as job:
         job.result = check_dataset(dataset_dir)
@@ -176,7 +179,7 @@ class TrainJobResult:
 
 
 def train_job(
-    session: Any, dataset_dirs: list[str], overrides: dict[str, Any] | None = None
+    session: Session, dataset_dirs: list[str], overrides: dict[str, Any] | None = None
 ) -> TrainJobResult:
     """Train on ``dataset_dirs`` with the profile's [train] section, the family's [family_train.<family>]
     keys and ``overrides`` on top; the stop key ends it after the current batch (the best epoch so far

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Iterator
-from typing import Any
 
 from app.cell_factory import open_cell
+from app.config.schema import Profile
 from app.errors import ConfigError
 from app.hw.contracts import Cell
 
 
 @contextlib.contextmanager
-def cell_for(profile: Any, cell: Cell | None, image_size_px: tuple[int, int] | None = None) -> Iterator[Cell]:
+def cell_for(
+    profile: Profile, cell: Cell | None, image_size_px: tuple[int, int] | None = None
+) -> Iterator[Cell]:
     """``cell`` itself (left open: its owner closes it), or a new one of ``profile``, closed afterwards."""
     if cell is not None:
         yield cell

@@ -12,9 +12,9 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from app.cell_factory import profile_for_object
+from app.config.schema import Profile
 from app.control.collection import CollectProgress, CollectResult, collect, family_config
 from app.errors import ConfigError
 from app.hw.contracts import Cell
@@ -60,8 +60,8 @@ def resume_settings(run_dir: str | os.PathLike) -> ResumeSettings:
 
 
 def collect_dataset(
-    profile: Any, paths: Paths, object_name: str, family: str, *, samples: int | None = None, seed: int = 0,
-    out: str | os.PathLike | None = None, resume_dir: str | os.PathLike | None = None,
+    profile: Profile, paths: Paths, object_name: str, family: str, *, samples: int | None = None,
+    seed: int = 0, out: str | os.PathLike | None = None, resume_dir: str | os.PathLike | None = None,
     cell: Cell | None = None, cancel: threading.Event | None = None,
     progress: Callable[[CollectProgress], None] | None = None, profile_arg: str = "sim",
     on_writer: Callable[[Path], None] | None = None,

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from app import __version__
+from app.config.schema import Profile
 from app.control.collection.trajectories import Family, family_config, family_params
 from app.control.p0 import P0, check_object_name
 from app.dataset import STORAGE_SIZE, DatasetWriter
@@ -37,7 +38,7 @@ def default_run_dir(data_root: Path | str, object_name: str, family: str, run_id
     return Path(data_root) / "datasets" / check_object_name(object_name) / family / run_id
 
 
-def render_size_px(profile: Any) -> tuple[int, int]:
+def render_size_px(profile: Profile) -> tuple[int, int]:
     """The size frames are produced at: on the twin the storage size when ``collect.twin_render`` says
     so (rendering 16x fewer pixels; the stored image differs from a downsampled full frame by < 1 grey
     level on average), else the camera's."""
@@ -46,7 +47,7 @@ def render_size_px(profile: Any) -> tuple[int, int]:
     return (int(profile.camera.width_px), int(profile.camera.height_px))
 
 
-def collection_profile(profile: Any) -> Any:
+def collection_profile(profile: Profile) -> Any:
     """The profile a collection runs under: on the twin's fast clock ``collect.twin_control_period_s``
     (when set) replaces the control period, so the simulated arm needs fewer cycles per frame."""
     period = profile.collect.twin_control_period_s
@@ -57,7 +58,7 @@ def collection_profile(profile: Any) -> Any:
     )
 
 
-def camera_settings(profile: Any) -> dict[str, Any]:
+def camera_settings(profile: Profile) -> dict[str, Any]:
     settings = {
         k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(profile.camera).items()
     }
@@ -66,7 +67,14 @@ def camera_settings(profile: Any) -> dict[str, Any]:
 
 
 def run_meta(
-    profile: Any, p0: P0, family: str, n: int, seed: int, run_id: str, data_root: Path | str, cell_kind: str
+    profile: Profile,
+    p0: P0,
+    family: str,
+    n: int,
+    seed: int,
+    run_id: str,
+    data_root: Path | str,
+    cell_kind: str,
 ) -> dict[str, Any]:
     """Everything a dataset records about how it was collected."""
     Family.parse(family)  # ConfigError naming the families
@@ -98,7 +106,7 @@ def run_meta(
     }
 
 
-def resume_expectation(profile: Any, p0: P0, family: str | None, object_name: str) -> dict[str, Any]:
+def resume_expectation(profile: Profile, p0: P0, family: str | None, object_name: str) -> dict[str, Any]:
     """The settings a resumed run must match (profile hash, P0, camera, family, object)."""
     return {
         "profile_hash": profile.source_hash,
@@ -119,7 +127,7 @@ def read_run_meta(dataset_dir: Path | str) -> dict[str, Any]:
 
 
 def open_writer(
-    profile: Any,
+    profile: Profile,
     p0: P0,
     family: str,
     n: int,
@@ -140,7 +148,7 @@ def open_writer(
     return DatasetWriter.create(path, meta)
 
 
-def resume_writer(profile: Any, p0: P0, dataset_dir: Path | str, family: str, n: int) -> DatasetWriter:
+def resume_writer(profile: Profile, p0: P0, dataset_dir: Path | str, family: str, n: int) -> DatasetWriter:
     """Reopen a run; refused (DatasetError naming every difference) when the settings changed."""
     writer = DatasetWriter.resume(dataset_dir, resume_expectation(profile, p0, family, p0.object_name))
     writer.meta["requested_samples"] = int(n)  # a resume may ask for more than the first run did

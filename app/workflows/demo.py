@@ -27,7 +27,7 @@ from typing import Any
 
 from app.cell_factory import profile_for_object
 from app.config.loader import profile_tables
-from app.config.schema import train_config_for
+from app.config.schema import Profile, train_config_for
 from app.control.collection import FAMILY_FIELDS
 from app.control.p0 import P0
 from app.control.trials import TrialOptions
@@ -117,7 +117,7 @@ def size_changes(sizes: DemoSizes, with_yaw: bool) -> dict[str, dict[str, Any]]:
 
 
 def demo_profile(
-    profile: Any, sizes: DemoSizes, object_name: str | None = None, with_yaw: bool = False
+    profile: Profile, sizes: DemoSizes, object_name: str | None = None, with_yaw: bool = False
 ) -> Any:
     """The profile with the demo's recipe (and its --yaw part), the run's sizes and (optionally) another
     scene object on top, each recorded in its provenance (``source_overrides``, ``source_hash``)."""
@@ -132,7 +132,7 @@ def demo_profile(
     return profile_for_object(profile, object_name)
 
 
-def _collect(profile: Any, paths: Paths, family: str, n: int, out: Path, stop: threading.Event) -> dict:
+def _collect(profile: Profile, paths: Paths, family: str, n: int, out: Path, stop: threading.Event) -> dict:
     outcome = collect_dataset(profile, paths, profile.scene.object, family, samples=n, out=out, cancel=stop)
     result = outcome.result
     if not result.complete:
@@ -140,7 +140,7 @@ def _collect(profile: Any, paths: Paths, family: str, n: int, out: Path, stop: t
     return {"dir": str(out), "samples": result.samples, "seconds": round(result.seconds, 2)}
 
 
-def _train(profile: Any, paths: Paths, family: str, dataset_dir: Path, stop: threading.Event) -> dict:
+def _train(profile: Profile, paths: Paths, family: str, dataset_dir: Path, stop: threading.Event) -> dict:
     obj = profile.scene.object
     outcome = train(
         profile, paths, [dataset_dir], object_name=obj, family=family, cancel=stop,
@@ -173,7 +173,7 @@ def install_models(model_dirs: dict[str, Path], models_root: Path, object_name: 
 
 
 def run_demo(
-    profile: Any,
+    profile: Profile,
     out_dir: Path | str,
     sizes: DemoSizes,
     progress: Progress | None = None,
@@ -233,7 +233,7 @@ def run_demo(
 def _finish(
     out: Path,
     sizes: DemoSizes,
-    profile: Any,
+    profile: Profile,
     p0: P0,
     datasets: dict,
     models: dict,

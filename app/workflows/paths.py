@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from app.config.schema import Profile
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 
 DEFAULT_MODELS_ROOT = Path("models")
@@ -19,7 +20,7 @@ class Paths:
 
     @classmethod
     def of(
-        cls, profile: Any, data_root: Any = None, models_root: Any = None, trials_root: Any = None
+        cls, profile: Profile, data_root: Any = None, models_root: Any = None, trials_root: Any = None
     ) -> Paths:
         """The given roots; the trials root defaults to the profile's ``trials.log_dir``."""
         return cls(

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from app.cell_factory import profile_for_object
+from app.config.schema import Profile
 from app.control.p0 import P0, check_reachable, make_p0, p0_pose_from_object
 from app.errors import ConfigError
 from app.hw.contracts import Cell
@@ -30,7 +31,7 @@ class TeachResult:
 
 
 def teach(
-    profile: Any, paths: Paths, object_name: str, *, cell: Cell | None = None, from_object: bool = False,
+    profile: Profile, paths: Paths, object_name: str, *, cell: Cell | None = None, from_object: bool = False,
     grasp_depth_m: float | None = None, open_mm: float | None = None,
 ) -> TeachResult:  # fmt: skip
     """P0 of ``object_name`` from the current pose (or, on the twin, above the object), saved."""
@@ -66,7 +67,7 @@ def teach(
     return TeachResult(p0, path, previous)
 
 
-def ensure_p0(profile: Any, paths: Paths, object_name: str, profile_arg: str = "sim") -> P0:
+def ensure_p0(profile: Profile, paths: Paths, object_name: str, profile_arg: str = "sim") -> P0:
     """The object's P0; on the twin, taught from the object first when there is none.
 
     On the real cell a missing P0 stays an error (``load_p0``'s, naming the teach command)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.config.schema import train_config_for
+from app.config.schema import Profile, train_config_for
 from app.errors import ConfigError, DatasetError
 from app.workflows.paths import Paths
 
@@ -50,9 +50,9 @@ def model_location(
 
 
 def train(
-    profile: Any, paths: Paths, dataset_dirs: Sequence[str | os.PathLike], *, object_name: str | None = None,
-    family: str | None = None, out: str | os.PathLike | None = None, overrides: dict[str, Any] | None = None,
-    resume: bool = False, cancel: threading.Event | None = None,
+    profile: Profile, paths: Paths, dataset_dirs: Sequence[str | os.PathLike], *,
+    object_name: str | None = None, family: str | None = None, out: str | os.PathLike | None = None,
+    overrides: dict[str, Any] | None = None, resume: bool = False, cancel: threading.Event | None = None,
     progress: Callable[[Any], None] | None = None, metadata: dict[str, Any] | None = None,
 ) -> TrainOutcome:  # fmt: skip
     """Train on ``dataset_dirs``; ``progress`` hears each epoch (``app.learn.train.EpochStats``)."""

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from app.cell_factory import profile_for_object
+from app.config.schema import Profile
 from app.control.collection import Family
 from app.control.grasping import PredictionEvent, StageRecord, load_stage_model
 from app.control.trials import (
@@ -72,7 +73,7 @@ def summary_paths(log_path: Path, batch_id: str) -> tuple[Path, Path]:
 
 
 def run_trials(
-    profile: Any, paths: Paths, object_name: str, options: TrialOptions, *,
+    profile: Profile, paths: Paths, object_name: str, options: TrialOptions, *,
     families: StageFamilies | None = None, log_path: Path | None = None, cell: Cell | None = None,
     cancel: threading.Event | None = None, progress: Callable[[TrialProgress], None] | None = None,
     on_stage: Callable[[str, StageRecord | None], None] | None = None,

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config.schema import MotionConfig
+from app.config.schema import MotionConfig, Profile
 from app.control.collection.capture import CapturingSafeArm, FrameCapture, RateMeter, SampleSink
 from app.control.collection.trajectories import (
     Segment,
@@ -38,6 +38,7 @@ from app.control.motion import CartesianMotion, SafetyFilter
 from app.control.p0 import P0
 from app.dataset.reader import open_dataset
 from app.geometry import pose_to_matrix, rotation_angle_between
+from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
 
@@ -259,8 +260,8 @@ class _Run:
 
 
 def collect(
-    cell: Any,
-    profile: Any,
+    cell: Cell,
+    profile: Profile,
     p0: P0,
     family: str,
     n: int,

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.control.grasping.checks import ServoBox
 from app.control.grasping.grasp import GraspStage
 from app.control.grasping.models import (
@@ -40,6 +41,7 @@ from app.control.grasping.servo import ArmWithHistory, ServoContext, VisualServo
 from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
 from app.control.p0 import P0
+from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
 
@@ -80,7 +82,7 @@ class C2FResult:
         }
 
 
-def ring_capacity(profile: Any) -> int:
+def ring_capacity(profile: Profile) -> int:
     """Enough arm states to reach back past the oldest frame the loop accepts."""
     return max(200, math.ceil(2.0 * profile.camera.max_frame_age_s / profile.motion.period_s) + 50)
 
@@ -89,7 +91,7 @@ class CoarseToFine:
     """One grasp attempt on a cell (twin or real, the device contracts only)."""
 
     def __init__(
-        self, cell: Any, profile: Any, p0: P0, coarse: StageModel, refine: StageModel | None = None, *,
+        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel, refine: StageModel | None = None, *,
         history: ArmWithHistory | None = None, fusion: bool | None = None,
         verifier: GraspVerifier | None = None, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None, on_stage: StageCallback | None = None,

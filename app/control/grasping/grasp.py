@@ -12,10 +12,10 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.control.grasping.models import FailureKind, StageFailure, StageRecord
 from app.control.grasping.servo import ArmWithHistory
 from app.control.grasping.stages import stage_motion_cfg
@@ -45,7 +45,7 @@ def shifted_z(pose: np.ndarray, dz_m: float) -> np.ndarray:
 
 class GraspStage:
     def __init__(
-        self, history: ArmWithHistory, gripper: Gripper, clock: Clock, profile: Any,
+        self, history: ArmWithHistory, gripper: Gripper, clock: Clock, profile: Profile,
         cancel: threading.Event, verifier: GraspVerifier, confirm: Confirm | None = None,
     ) -> None:  # fmt: skip
         self.history, self.gripper, self.clock = history, gripper, clock

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.control.p0 import P0
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 from app.hw.contracts import GroundTruth
@@ -26,7 +27,7 @@ class TwinScene:
         self.p0 = p0
 
     @classmethod
-    def of(cls, truth: GroundTruth | None, p0: P0, profile: Any) -> TwinScene | None:
+    def of(cls, truth: GroundTruth | None, p0: P0, profile: Profile) -> TwinScene | None:
         """The scene of a cell's ground truth (``cell.truth``); None on the real cell (no truth)."""
         if truth is None:
             return None

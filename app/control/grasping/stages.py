@@ -19,13 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.geometry import matrix_to_pose, pose_to_matrix, quat_to_matrix, rot_z, yaw_of
 
 SAFETY_HEIGHT_REACHED_M = 5e-4  # the TCP within this of the safety height has reached it
 STEP_MARGIN = 0.8  # stay this far under the safety filter's per-cycle step limits
 
 
-def stage_motion_cfg(profile: Any, period_s: float, speed_mps: float, rot_speed_radps: float) -> Any:
+def stage_motion_cfg(profile: Profile, period_s: float, speed_mps: float, rot_speed_radps: float) -> Any:
     """The profile's ``[motion]`` limits with the speed capped for one stage, and under the safety
     filter's per-cycle steps at the arm's period (a clamped stream would no longer be jerk-limited)."""
     motion, safety = profile.motion, profile.safety

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from app.geometry import invert, pose_to_matrix
-from app.hw.contracts import Gripper
+from app.hw.contracts import Cell, Gripper
 
 FINGER_REACH_M = 0.05  # the object centre within this of the TCP along the tool axis: between the fingers
 
@@ -134,7 +134,7 @@ def with_operator_confirm(verdict: Verdict, confirm: Confirm | None) -> Verdict:
     return Verdict(False, reason, verdict.verifier + "+operator", details)
 
 
-def build_verifier(kind: str, cell: Any, tcp_pose: Callable[[], np.ndarray], controller_cfg: Any,
+def build_verifier(kind: str, cell: Cell, tcp_pose: Callable[[], np.ndarray], controller_cfg: Any,
                    expected_width_mm: float = 0.0) -> GraspVerifier:  # fmt: skip
     """``auto``: the twin's ground truth where the cell has one (``cell.truth``), else the gripper's
     (``cell.gripper``)."""

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.control.collection import offset_to_pose
 from app.control.grasping import (
     ArmWithHistory,
@@ -45,6 +46,7 @@ from app.control.p0 import P0
 from app.control.trials.log import TrialLog, summarise
 from app.control.trials.record import TrialRecord, TrialStage
 from app.errors import AppError
+from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +91,7 @@ class TrialRunner:
     """Runs trials on one cell; the CLI and the TUI both drive it."""
 
     def __init__(
-        self, cell: Any, profile: Any, p0: P0, coarse: StageModel, refine: StageModel | None,
+        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel, refine: StageModel | None,
         trial_log: TrialLog | None, *, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None,
         on_stage: Callable[[str, StageRecord | None], None] | None = None,
