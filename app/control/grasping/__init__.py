@@ -4,6 +4,7 @@ the correction checks, measurement fusion, the twin scene of a trial and the gra
 from app.control.grasping.checks import ServoBox
 from app.control.grasping.controller import C2FResult, CoarseToFine, ring_capacity
 from app.control.grasping.models import (
+    STAGE_KEYS,
     FailureKind,
     PredictionEvent,
     StageModel,
@@ -16,6 +17,7 @@ from app.control.grasping.stages import stage_motion_cfg
 from app.control.grasping.verify import Confirm
 
 __all__ = [
+    "STAGE_KEYS",
     "ArmWithHistory",
     "C2FResult",
     "CoarseToFine",

@@ -229,17 +229,12 @@ class StageRecord:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "ok": self.ok,
-            "end_reason": self.end_reason,
-            "message": self.message,
-            "predictions": self.predictions,
-            "cycles": self.cycles,
-            "duration_s": self.duration_s,
-            "final_tcp_pose_in_base": self.final_tcp_pose_in_base,
-            "final_target_in_base": self.final_target_in_base,
-            "last_t_xyz_m": self.last_t_xyz_m,
-            "last_q_wxyz": self.last_q_wxyz,
-            **self.extra,
-        }
+        return {**{key: getattr(self, key) for key in STAGE_KEYS}, **self.extra}
+
+
+# A stage's own fields, in the order its dict and the trial log have always listed them (``extra``
+# follows). The trial log's ``TrialStage`` carries the same fields.
+STAGE_KEYS = (
+    "name", "ok", "end_reason", "message", "predictions", "cycles", "duration_s",
+    "final_tcp_pose_in_base", "final_target_in_base", "last_t_xyz_m", "last_q_wxyz",
+)  # fmt: skip

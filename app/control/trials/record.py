@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NoReturn
 
-from app.control.grasping import FailureKind, StageRecord
+from app.control.grasping import STAGE_KEYS, FailureKind, StageRecord
 from app.errors import DatasetError
 
 TRIAL_RECORD_FORMAT = "c2f-trial/1"
@@ -130,25 +130,14 @@ class TrialStage:
     @classmethod
     def of(cls, stage: StageRecord, errors: dict[str, float | None]) -> TrialStage:
         return cls(
-            stage.name, stage.ok, stage.end_reason, stage.message, stage.predictions, stage.cycles,
-            stage.duration_s, stage.final_tcp_pose_in_base, stage.final_target_in_base,
-            stage.last_t_xyz_m, stage.last_q_wxyz, errors["planar_error_m"], errors["height_error_m"],
-            errors["yaw_error_rad"], dict(stage.extra),
+            **{key: getattr(stage, key) for key in STAGE_KEYS},
+            planar_error_m=errors["planar_error_m"], height_error_m=errors["height_error_m"],
+            yaw_error_rad=errors["yaw_error_rad"], extra=dict(stage.extra),
         )  # fmt: skip
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "name": self.name,
-            "ok": self.ok,
-            "end_reason": self.end_reason,
-            "message": self.message,
-            "predictions": self.predictions,
-            "cycles": self.cycles,
-            "duration_s": self.duration_s,
-            "final_tcp_pose_in_base": self.final_tcp_pose_in_base,
-            "final_target_in_base": self.final_target_in_base,
-            "last_t_xyz_m": self.last_t_xyz_m,
-            "last_q_wxyz": self.last_q_wxyz,
+            **{key: getattr(self, key) for key in STAGE_KEYS},
             **self.extra,
             "planar_error_m": self.planar_error_m,
             "height_error_m": self.height_error_m,
