@@ -1,5 +1,8 @@
 """The one place that builds a cell from a profile: ``open_cell(profile) -> OpenedCell``.
 
+Every cell's arm is the one guarded arm (``app.control.motion.GuardedArm``: the stop latch and the safety
+filter in front of the driver), built here once from the profile; every front end moves through it.
+
 - ``kind = "sim"``: the MuJoCo twin (``app.sim.build_twin_cell``) behind the contracts; the ``TwinCell``
   (object pose, teleports, scene) stays reachable as ``cell.twin``.
 - ``kind = "real"``: the UR5e over RTDE, the RG6 over Modbus TCP and the camera, connected in that order
@@ -16,14 +19,19 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.config.schema import Profile
+from app.control.motion import GuardedArm
 from app.errors import ConfigError, HardwareError
-from app.hw.contracts import Cell
+from app.hw.contracts import Arm, Cell
+
+if TYPE_CHECKING:
+    from app.sim import TwinCell
 
 log = logging.getLogger(__name__)
 
@@ -63,19 +71,47 @@ def profile_for_object(profile: Profile, object_name: str | None) -> Any:
 
 @dataclass
 class OpenedCell(Cell):
-    """A ``Cell`` plus, on the twin, the ``TwinCell`` it came from (None on the real cell)."""
+    """A ``Cell`` whose arm is the guarded arm, plus, on the twin, the ``TwinCell`` it came from (None on
+    the real cell)."""
 
     twin: Any = None
 
+    @property
+    def guard(self) -> GuardedArm:
+        assert isinstance(self.arm, GuardedArm)  # open_cell and guard_cell build it so
+        return self.arm
 
-def open_cell(profile: Profile, image_size_px: tuple[int, int] | None = None) -> OpenedCell:
-    """The twin (rendering at ``image_size_px``, default the camera's) or the connected real cell."""
+
+def guard_arm(arm: Arm, profile: Profile, stop_event: threading.Event | None = None) -> GuardedArm:
+    """The one guarded arm of a cell: ``arm`` behind the stop latch (``stop_event``, a new one if None)
+    and the profile's safety filter."""
+    if isinstance(arm, GuardedArm):
+        raise ConfigError("this arm is guarded already: pass the driver, not the guard")
+    return GuardedArm(arm, profile.safety, stop_event)
+
+
+def guard_cell(
+    cell: Cell | TwinCell, profile: Profile, stop_event: threading.Event | None = None
+) -> OpenedCell:
+    """``cell``'s devices with its arm guarded (a cell built by hand: the twin of a test, the TUI's)."""
+    twin = cell.truth if cell.kind == "sim" else None
+    return OpenedCell(
+        arm=guard_arm(cell.arm, profile, stop_event), gripper=cell.gripper, camera=cell.camera,
+        clock=cell.clock, kind=cell.kind, truth=cell.truth, twin=twin,
+    )  # fmt: skip
+
+
+def open_cell(
+    profile: Profile, image_size_px: tuple[int, int] | None = None, stop_event: threading.Event | None = None
+) -> OpenedCell:
+    """The twin (rendering at ``image_size_px``, default the camera's) or the connected real cell, its
+    arm guarded; ``stop_event`` is the stop latch's (a set event stops the arm and drops setpoints)."""
     if profile.kind == "sim":
         from app.sim import build_twin_cell
 
         twin = build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
         return OpenedCell(
-            arm=twin.arm,
+            arm=guard_arm(twin.arm, profile, stop_event),
             gripper=twin.gripper,
             camera=twin.camera,
             clock=twin.clock,
@@ -93,6 +129,7 @@ def open_cell(profile: Profile, image_size_px: tuple[int, int] | None = None) ->
                 device.close()
         raise
     log.info("real cell open: %s", ", ".join(f"{n} {device_address(profile, n)}" for n in REAL_DEVICES))
+    opened["arm"] = guard_arm(opened["arm"], profile, stop_event)
     return OpenedCell(clock=MonotonicClock(), kind="real", **opened)
 
 

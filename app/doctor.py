@@ -18,10 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from app.cell_factory import REAL_DEVICES, MonotonicClock, connect_device, device_address, open_cell
+from app.cell_factory import (
+    REAL_DEVICES,
+    MonotonicClock,
+    connect_device,
+    device_address,
+    guard_arm,
+    open_cell,
+)
 from app.config.schema import Profile
-from app.control.motion.cartesian import CartesianMotion
-from app.control.motion.safety import SafeArm, SafetyFilter
+from app.control.motion import CartesianMotion, GuardedArm
 from app.errors import AppError, HardwareError
 from app.hw.contracts import Cell
 
@@ -97,7 +103,8 @@ def run_doctor(
         check = DeviceCheck(name, device_address(profile, name))
         checks.append(check)
         try:
-            devices[name] = connect_device(profile, name)
+            device = connect_device(profile, name)
+            devices[name] = guard_arm(device, profile) if name == "arm" else device
             check.reachable = True
         except AppError as exc:
             check.fail(str(exc))
@@ -156,7 +163,7 @@ def check_arm(arm: Any, profile: Profile, check: DeviceCheck, move: bool) -> Non
         tcp_pose_in_base=[round(float(v), 5) for v in state.tcp_pose_in_base],
         joints_rad=[round(float(v), 5) for v in state.joints_rad],
     )  # fmt: skip
-    host = getattr(arm, "host", None)
+    host = getattr(arm.raw if isinstance(arm, GuardedArm) else arm, "host", None)  # the UR driver's
     if host:
         check.info.update(dashboard_info(host, profile.arm.connect_timeout_s))
     if not state.motion_allowed:
@@ -167,6 +174,7 @@ def check_arm(arm: Any, profile: Profile, check: DeviceCheck, move: bool) -> Non
         )
         return
     if move:
+        assert isinstance(arm, GuardedArm)  # the factory's (open_cell, guard_arm above)
         check.move = move_arm_up_and_back(arm, profile)
         if not check.move["ok"]:
             check.fail(f"{check.address}: {check.move['message']}")
@@ -187,8 +195,8 @@ def dashboard_info(host: str, timeout_s: float) -> dict[str, str]:
         return {"dashboard_error": f"the dashboard of {host} did not answer ({exc})"}
 
 
-def move_arm_up_and_back(arm: Any, profile: Profile, attempts: int = MOVE_ATTEMPTS) -> dict[str, Any]:
-    """5 mm straight up and back through SafeArm + CartesianMotion, slowly.
+def move_arm_up_and_back(safe: GuardedArm, profile: Profile, attempts: int = MOVE_ATTEMPTS) -> dict[str, Any]:
+    """5 mm straight up and back through the cell's guarded arm + CartesianMotion, slowly.
 
     A move stopped by the control-loop watchdog (this PC missed the 500 Hz deadline) is tried again from
     where it stopped, always returning to the same start; the stops are counted in the result.
@@ -196,7 +204,6 @@ def move_arm_up_and_back(arm: Any, profile: Profile, attempts: int = MOVE_ATTEMP
     motion_cfg = dataclasses.replace(
         profile.motion, max_speed_mps=min(profile.motion.max_speed_mps, MOVE_SPEED_MPS)
     )
-    safe = SafeArm(arm, SafetyFilter(profile.safety))
     motion = CartesianMotion(safe, motion_cfg)
     start = np.array(safe.read_state().tcp_pose_in_base, dtype=float)
     up = start.copy()

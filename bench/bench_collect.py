@@ -24,6 +24,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from app.cell_factory import guard_cell
 from app.config import load_profile
 from app.control.collection.collect import collect
 from app.control.collection.labels import label_closure_error
@@ -43,7 +44,7 @@ def run_once(profile, family: str, samples: int, folder: Path) -> dict:
     writer = open_writer(profile, p0, family, samples, 0, folder, folder.parent, "sim")
     cpu0 = time.process_time()
     try:
-        result = collect(cell, profile, p0, family, samples, writer)
+        result = collect(guard_cell(cell, profile), profile, p0, family, samples, writer)
     finally:
         writer.close(end=True)
         cell.close()

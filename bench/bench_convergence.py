@@ -37,10 +37,11 @@ def run_grid(args: argparse.Namespace) -> list[dict]:
     store, cfg = ModelStore(args.models_root), profile.controller
     coarse = load_stage_model(store, args.object, cfg.coarse_family, cfg)
     refine = load_stage_model(store, args.object, cfg.refine_family, cfg)
-    cell = open_cell(profile, render_size_px(profile)).twin
+    opened = open_cell(profile, render_size_px(profile))
+    cell = opened.twin
     records = []
     try:
-        runner = TrialRunner(cell, profile, p0, coarse, refine, trial_log=None)
+        runner = TrialRunner(opened, profile, p0, coarse, refine, trial_log=None)
         scene = TwinScene.of(cell, p0, profile)
         taught = pose_to_matrix(scene.taught_object)
         steps = np.linspace(-args.span_m, args.span_m, args.grid)
@@ -56,7 +57,7 @@ def run_grid(args: argparse.Namespace) -> list[dict]:
                 runner.history.reset_excursion()
                 truth = scene.true_p0(cell.object_pose_in_base())
                 result = CoarseToFine(
-                    cell, profile, p0, coarse, refine, history=runner.history, fusion=args.fusion
+                    opened, profile, p0, coarse, refine, history=runner.history, fusion=args.fusion
                 ).run()
                 records.append(
                     {

@@ -41,8 +41,9 @@ from app.workflows.dataset_runs import collection_profile, open_writer, render_s
 
 # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, start yaws drawn in 5
 # shares of the range). Set A: 4 shares and another seed. Set B, a second test set made after the
-# models and their calibration were chosen on A: rows, starts and heights that neither the training
-# data nor A has, 3 yaw shares, a third seed.
+# models and the calibration's first form were chosen on A, but before the final through-zero
+# calibration (RESULTS.md, set B): rows, starts and heights that neither the training data nor A has,
+# 3 yaw shares, a third seed.
 HELD_OUT_SETS = {
     "A": (1, {
         "planar": {"side_m": 0.046, "rows": 4},
@@ -81,7 +82,7 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: st
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
     writer = open_writer(cprofile, p0, family, n, seed, out, root / "data", "sim")
-    cell = open_cell(cprofile, render_size_px(cprofile)).twin
+    cell = open_cell(cprofile, render_size_px(cprofile))
     try:
         collect(cell, cprofile, p0, family, n, writer, None, threading.Event())
     finally:

@@ -128,3 +128,21 @@ def test_ground_truth_is_reached_only_through_cell_truth():
     for path in _sources("control") + _sources("workflows"):
         bad += [f"{path.relative_to(APP.parent)}: {m.group(0)}" for m in probe.finditer(path.read_text())]
     assert bad == []
+
+
+def test_the_guarded_arm_is_built_only_by_the_cell_factory():
+    """One guarded arm per cell (stop latch + safety filter): built in app/cell_factory.py, nowhere else in
+    the application; the rest reaches it through the cell (``guarded_arm(cell)``)."""
+    import re
+
+    construction = re.compile(r"\b(GuardedArm|SafeArm|StopLatch)\(")
+    motion = APP / "control" / "motion"
+    bad = []
+    for path in _sources():
+        if path == APP / "cell_factory.py" or path.parent == motion:
+            continue
+        bad += [
+            f"{path.relative_to(APP.parent)}: {m.group(0)}" for m in construction.finditer(path.read_text())
+        ]
+    factory = (APP / "cell_factory.py").read_text()
+    assert factory.count("GuardedArm(") == 1 and bad == []

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from c2f_fixtures import twin_profile, write_profile
 
+from app.cell_factory import guard_cell
 from app.config import load_profile
 from app.control.collection.labels import correction_to_p0
 from app.control.grasping import FailureKind
@@ -116,7 +117,9 @@ def p0(twin, profile):
 
 def start_above(twin, profile, p0, offset_xy=(0.015, -0.01)) -> TrialRunner:
     """A runner (for its transit and log-free placement) with the arm at a start pose above P0."""
-    runner = TrialRunner(twin, profile, p0, stage_model("cone", None), None, trial_log=None)
+    runner = TrialRunner(
+        guard_cell(twin, profile), profile, p0, stage_model("cone", None), None, trial_log=None
+    )
     start = p0.pose.copy()
     start[:2] += offset_xy
     start[2] += profile.trials.start_height_m
@@ -129,7 +132,12 @@ def test_an_oracle_trial_converges_grasps_and_is_logged(twin, profile, p0, tmp_p
     oracle = Oracle(twin, scene)
     with TrialLog(tmp_path / "t.jsonl") as log:
         runner = TrialRunner(
-            twin, profile, p0, stage_model("cone", oracle), stage_model("planar", oracle), log
+            guard_cell(twin, profile),
+            profile,
+            p0,
+            stage_model("cone", oracle),
+            stage_model("planar", oracle),
+            log,
         )
         batch = runner.run(TrialOptions(n=1, seed=3, batch_id="oracle"))
     [rec] = read_trial_log(tmp_path / "t.jsonl")
@@ -162,7 +170,9 @@ def test_an_error_outside_the_stages_is_logged_as_the_stages_spell_it(twin, prof
         raise HardwareError("the arm went away")
 
     monkeypatch.setattr(CoarseToFine, "run", lost_connection)
-    runner = TrialRunner(twin, profile, p0, stage_model("cone", None), None, trial_log=None)
+    runner = TrialRunner(
+        guard_cell(twin, profile), profile, p0, stage_model("cone", None), None, trial_log=None
+    )
     record = runner.run_one(0, TrialOptions(n=1, batch_id="err"))
     assert record.outcome == "failure" and record.failure_kind is FailureKind.HARDWARE_ERROR
     assert (
@@ -188,7 +198,7 @@ def test_a_bad_prediction_stops_the_arm_where_it_is(twin, profile, p0, fault, ki
         model = StageModel("cone", oracle, limits, MeasurementNoise(0.002, 0.02))
     else:
         model = stage_model("cone", oracle)
-    result = CoarseToFine(twin, profile, p0, model, None).run()
+    result = CoarseToFine(guard_cell(twin, profile), profile, p0, model, None).run()
     assert result.outcome == "failure" and result.failure_kind == kind
     assert words in result.failure_reason
     assert oracle.tcp_at_fault is not None and oracle.calls == 6  # no prediction after the bad one
@@ -227,7 +237,7 @@ def test_stale_frames_pause_the_servo_then_stop_the_trial(twin, profile, p0):
     camera = StaleCamera(twin.camera, good=twin.camera.latest().seq + 5)
     cell = Cell(arm=twin.arm, gripper=twin.gripper, camera=camera, clock=twin.clock, kind="sim", truth=twin)
     oracle = Oracle(twin, TwinScene.of(twin, p0, profile))
-    result = CoarseToFine(cell, profile, p0, stage_model("cone", oracle), None).run()
+    result = CoarseToFine(guard_cell(cell, profile), profile, p0, stage_model("cone", oracle), None).run()
     assert result.failure_kind == "stale_frames"
     assert "camera frame is" in result.failure_reason and "stale_timeout_s" in result.failure_reason
     assert np.linalg.norm(twin.arm.read_state().tcp_speed_in_base[:3]) < 1e-3
@@ -246,7 +256,8 @@ def test_cancel_brakes_and_reports_cancelled(twin, profile, p0):
 
     stages = []
     controller = CoarseToFine(
-        twin, profile, p0, stage_model("cone", oracle), stage_model("planar", oracle), cancel_event=cancel,
+        guard_cell(twin, profile), profile, p0, stage_model("cone", oracle), stage_model("planar", oracle),
+        cancel_event=cancel,
         on_prediction=on_prediction, on_stage=lambda name, rec: stages.append((name, rec)),
     )  # fmt: skip
     result = controller.run()
@@ -270,7 +281,7 @@ def test_gripper_verifier_and_operator_confirm(twin, profile, p0):
 
     verifier = GripperVerifier(twin.gripper, expected_width_mm=50.0, tolerance_mm=5.0)  # the cube is 50 mm
     result = CoarseToFine(
-        twin, profile, p0, stage_model("cone", oracle), stage_model("planar", oracle),
+        guard_cell(twin, profile), profile, p0, stage_model("cone", oracle), stage_model("planar", oracle),
         verifier=verifier, confirm=operator_rejects,
     ).run()  # fmt: skip
     assert len(asked) == 1 and asked[0].success and asked[0].verifier == "gripper"

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from c2f_fixtures import cli, teach_cube, twin_profile, write_profile
 
+from app.cell_factory import guard_cell
 from app.config import load_profile
 from app.control.grasping.controller import CoarseToFine
 from app.control.grasping.models import load_stage_model
@@ -100,7 +101,8 @@ def attempt_from(trained, start_offset_xy, object_offset_xy):
     refine = load_stage_model(store, "cube", "planar", profile.controller)
     twin = build_twin_cell(profile)
     try:
-        runner = TrialRunner(twin, profile, p0, coarse, refine, trial_log=None)
+        cell = guard_cell(twin, profile)
+        runner = TrialRunner(cell, profile, p0, coarse, refine, trial_log=None)
         start = p0.pose.copy()
         start[:2] += start_offset_xy
         start[2] += profile.trials.start_height_m
@@ -110,7 +112,7 @@ def attempt_from(trained, start_offset_xy, object_offset_xy):
         twin.clock.sleep(0.1)
         truth = TwinScene.of(twin, p0, profile).true_p0(twin.object_pose_in_base())
         runner.history.reset_excursion()
-        controller = CoarseToFine(twin, profile, p0, coarse, refine, history=runner.history)
+        controller = CoarseToFine(cell, profile, p0, coarse, refine, history=runner.history)
         result = controller.run()
         speed = float(np.linalg.norm(twin.arm.read_state().tcp_speed_in_base[:3]))
         return result, truth, controller.box, (runner.history.tcp_lo_m, runner.history.tcp_hi_m), speed

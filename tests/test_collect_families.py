@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from helpers_collect_kill import write_profile
 
+from app.cell_factory import guard_cell
 from app.config import load_profile
 from app.control.collection import trajectories as tr
 from app.control.collection.collect import collect
@@ -36,7 +37,7 @@ def run_family(profile, family, folder):
     p0 = make_p0("cube", pose, 0.12, 90.0)
     writer = open_writer(profile, p0, family, SAMPLES[family], 0, folder, folder.parent, "sim")
     try:
-        result = collect(cell, profile, p0, family, SAMPLES[family], writer)
+        result = collect(guard_cell(cell, profile), profile, p0, family, SAMPLES[family], writer)
     finally:
         writer.close(end=True)
         cell.close()

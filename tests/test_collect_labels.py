@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from helpers_collect_kill import write_profile
 
+from app.cell_factory import guard_cell
 from app.config import load_profile
 from app.control.collection.collect import collect
 from app.control.collection.labels import PoseAtTime, frame_label, label_closure_error, label_error_against
@@ -59,7 +60,7 @@ def run_collection(tmp_path, clock, family, samples):
     p0 = make_p0("cube", pose, 0.12, 90.0, joints_rad=state.joints_rad)
     writer = open_writer(profile, p0, family, samples, 0, tmp_path / "run", tmp_path, "sim")
     try:
-        result = collect(cell, profile, p0, family, samples, writer)
+        result = collect(guard_cell(cell, profile), profile, p0, family, samples, writer)
     finally:
         writer.close(end=True)
         cell.close()

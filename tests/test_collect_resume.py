@@ -11,6 +11,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 from helpers_collect_kill import teach, write_profile
 
+from app.cell_factory import guard_cell
 from app.cli import main
 from app.config import load_profile
 from app.control.collection import trajectories as tr
@@ -47,7 +48,7 @@ def test_stop_then_resume_continues_the_interrupted_segment(tmp_path):
 
     cell = build_twin_cell(profile, image_size_px=render_size_px(profile))
     writer = open_writer(profile, p0, FAMILY, SAMPLES, 0, out, tmp_path, "sim")
-    result = collect(cell, profile, p0, FAMILY, SAMPLES, writer, progress, stop)
+    result = collect(guard_cell(cell, profile), profile, p0, FAMILY, SAMPLES, writer, progress, stop)
     writer.close(end=False)
     cell.close()
     assert result.stopped and not result.complete and 47 <= result.samples < SAMPLES
@@ -56,7 +57,7 @@ def test_stop_then_resume_continues_the_interrupted_segment(tmp_path):
 
     cell = build_twin_cell(profile, image_size_px=render_size_px(profile))  # a fresh twin, as after a restart
     writer = resume_writer(profile, p0, out, FAMILY, SAMPLES)
-    again = collect(cell, profile, p0, FAMILY, SAMPLES, writer)
+    again = collect(guard_cell(cell, profile), profile, p0, FAMILY, SAMPLES, writer)
     writer.close(end=True)
     cell.close()
     assert again.complete and again.samples == SAMPLES and again.added == SAMPLES - result.samples

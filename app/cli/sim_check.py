@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from app.cell_factory import guard_arm
 from app.config.schema import Profile
-from app.control.motion import CartesianMotion, SafeArm, SafetyFilter
+from app.control.motion import CartesianMotion
 from app.geometry import invert, pose_to_matrix, rotation_angle_between
 from app.kinematics import forward
 
@@ -78,7 +79,7 @@ def _check_kinematics(cell, profile: Profile) -> dict[str, Any]:
 
 def _check_path(cell, profile: Profile) -> dict[str, Any]:
     """A small square in the tool's x-y plane and back, jerk-limited, through the safety gate."""
-    safe = SafeArm(cell.arm, SafetyFilter(profile.safety))
+    safe = guard_arm(cell.arm, profile)
     motion = CartesianMotion(safe, profile.motion)
     start = cell.arm.read_state().tcp_pose_in_base.copy()
     t_base_tcp = pose_to_matrix(start)

@@ -6,8 +6,8 @@ arm moves at wall-clock pace in front of the operator) and renders at the size c
 :class:`~app.ui.frame_relay.FrameRelay`, so no control loop renders. The real cell connects arm, gripper
 and camera separately (``connect_device``): a device that does not answer becomes an ``Offline*``
 stand-in whose every use raises HardwareError with the connect error, so the rest of the cell stays
-usable and the operator sees which link is down. Every arm is wrapped in the operator's stop latch
-(:class:`app.ui.gate.HaltableArm`).
+usable and the operator sees which link is down. Every arm is the factory's guarded arm
+(:class:`app.control.motion.GuardedArm`) whose stop latch is the session's stop event.
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from app.cell_factory import MonotonicClock, connect_device, device_address, open_cell
+from app.cell_factory import MonotonicClock, OpenedCell, connect_device, device_address, guard_arm, open_cell
 from app.config.schema import Profile
+from app.control.motion import GuardedArm
 from app.errors import AppError, HardwareError
-from app.hw.contracts import ArmState, Cell, Frame, GripperState
+from app.hw.contracts import ArmState, Frame, GripperState
 from app.ui.frame_relay import FrameRelay
-from app.ui.gate import HaltableArm
 from app.workflows.dataset_runs import render_size_px
 
 log = logging.getLogger(__name__)
@@ -40,9 +40,13 @@ class DeviceLink:
 
 @dataclass
 class SessionCell:
-    cell: Cell  # the contract view; cell.arm is the HaltableArm
-    gate: HaltableArm
+    cell: OpenedCell  # cell.arm is the guarded arm
     links: dict[str, DeviceLink] = field(default_factory=dict)
+
+    @property
+    def gate(self) -> GuardedArm:
+        """The cell's guarded arm: every setpoint, the stop latch."""
+        return self.cell.guard
 
     def close(self) -> None:
         """Camera, gripper, then the arm; a failing close does not keep the others open."""
@@ -69,14 +73,12 @@ def build_session_cell(profile: Profile, stop_event: threading.Event) -> Session
 
 
 def _build_twin(profile: Profile, stop_event: threading.Event) -> SessionCell:
-    opened = open_cell(realtime_profile(profile), image_size_px=render_size_px(profile))
-    gate = HaltableArm(opened.arm, stop_event)
-    camera = FrameRelay(opened.camera)  # no control loop renders a twin frame in its own thread
-    cell = Cell(
-        arm=gate, gripper=opened.gripper, camera=camera, clock=opened.clock, kind="sim", truth=opened.truth
+    opened = open_cell(
+        realtime_profile(profile), image_size_px=render_size_px(profile), stop_event=stop_event
     )
+    opened.camera = FrameRelay(opened.camera)  # no control loop renders a twin frame in its own thread
     links = {name: DeviceLink("connected", "twin") for name in DEVICES}
-    return SessionCell(cell, gate, links)
+    return SessionCell(opened, links)
 
 
 def _connect_real(profile: Profile, stop_event: threading.Event) -> SessionCell:
@@ -92,11 +94,11 @@ def _connect_real(profile: Profile, stop_event: threading.Event) -> SessionCell:
             devices[name] = OFFLINE[name](str(exc), profile)
         else:
             links[name] = DeviceLink("connected", device_address(profile, name))
-    gate = HaltableArm(devices["arm"], stop_event)
-    cell = Cell(
-        arm=gate, gripper=devices["gripper"], camera=devices["camera"], clock=MonotonicClock(), kind="real"
-    )
-    return SessionCell(cell, gate, links)
+    cell = OpenedCell(
+        arm=guard_arm(devices["arm"], profile, stop_event), gripper=devices["gripper"],
+        camera=devices["camera"], clock=MonotonicClock(), kind="real",
+    )  # fmt: skip
+    return SessionCell(cell, links)
 
 
 class _Offline:

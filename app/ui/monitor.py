@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from app.control.motion import GuardedArm
 from app.errors import AppError
 from app.hw.contracts import ArmState, Cell, Frame, GripperState
 
@@ -73,7 +74,7 @@ class CellMonitor:
     def read_once(self) -> CellSnapshot:
         """One round of reads (the thread's body; also callable directly)."""
         errors: dict[str, str] = {}
-        arm = self._read("arm", lambda: self._cell.arm.read_state(), errors)
+        arm = self._read("arm", self._read_arm, errors)
         gripper = self._read("gripper", lambda: self._cell.gripper.read_state(), errors)
         frame = self._read("camera", lambda: self._cell.camera.latest(), errors)
         now = time.monotonic()
@@ -83,6 +84,12 @@ class CellMonitor:
         snap = CellSnapshot(now, arm, gripper, frame, self._fps(now, frame), errors)
         self._snapshot = snap
         return snap
+
+    def _read_arm(self) -> ArmState:
+        """Past the guard when there is one: this thread's reads must not become the motion loop's
+        cycle state nor reach its listeners (the state ring of a collection)."""
+        arm = self._cell.arm
+        return arm.peek_state() if isinstance(arm, GuardedArm) else arm.read_state()
 
     def _read(self, name: str, read: Any, errors: dict[str, str]) -> Any:
         try:

@@ -2,8 +2,8 @@
 
 Everything here is plain Python (no Textual): the TUI calls these methods from thread workers and reads
 :meth:`Session.snapshot` and :attr:`Session.jobs` from a timer. Motion goes through the same layers the
-CLI uses: ``SafeArm`` + ``CartesianMotion`` for jogs, ``app.control.collection.collect`` for collection,
-``app.learn.train`` for training. The stop key calls :meth:`Session.halt` from the UI thread: it sets
+CLI uses: the cell's one guarded arm + ``CartesianMotion`` for jogs, the workflows for collection and
+trials, ``app.learn.train`` for training. The stop key calls :meth:`Session.halt` from the UI thread: it sets
 the shared stop event that every motion loop checks each cycle and stops the arm at once.
 """
 
@@ -13,14 +13,12 @@ import dataclasses
 import logging
 import threading
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from app.cell_factory import OpenedCell
 from app.config.schema import Profile
-from app.control.motion.cartesian import CartesianMotion, MoveResult
-from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS
-from app.control.motion.safety import SafeArm, SafetyFilter
+from app.control.motion import DEFAULT_WATCHDOG_PERIODS, CartesianMotion, GuardedArm, MoveResult
 from app.errors import HardwareError, SafetyError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
 from app.hw.contracts import GripperState, GroundTruth
@@ -78,7 +76,6 @@ class Session:
         self.step_index = 1
         self._sc: SessionCell | None = None
         self._monitor: CellMonitor | None = None
-        self._safe_arm: SafeArm | None = None
         self._connect_error = ""
         self._closed = False
         self._close_lock = threading.Lock()
@@ -100,7 +97,7 @@ class Session:
         return self._sc is not None
 
     @property
-    def cell(self) -> Any:
+    def cell(self) -> OpenedCell:
         if self._sc is None:
             why = f": {self._connect_error}" if self._connect_error else ""
             raise HardwareError(
@@ -109,8 +106,9 @@ class Session:
         return self._sc.cell
 
     @property
-    def gate(self) -> Any:
-        return self.cell.arm
+    def gate(self) -> GuardedArm:
+        """The cell's guarded arm (stop latch + safety filter): every motion of the session."""
+        return self.cell.guard
 
     @property
     def twin(self) -> GroundTruth | None:
@@ -126,7 +124,6 @@ class Session:
         except Exception as exc:
             self._connect_error = str(exc)
             raise
-        self._safe_arm = SafeArm(self._sc.cell.arm, SafetyFilter(self.profile.safety))
         self._monitor = CellMonitor(self._sc.cell)
         self._monitor.read_once()
         self._monitor.start()
@@ -206,8 +203,7 @@ class Session:
         amount = (step_rad if axis == "yaw" else step_m) * (1 if direction >= 0 else -1)
         self.cell  # noqa: B018 - raises HardwareError naming why while the cell is not connected
         with self.jobs.run(f"jog {axis}{'+' if direction >= 0 else '-'}", motion=True) as job:
-            safe_arm = self._safe_arm
-            assert safe_arm is not None  # built with the cell (self.cell above raised otherwise)
+            safe_arm = self.gate
             target = jog_target(safe_arm.stream_start_pose(), axis, amount)
             watchdog = TWIN_JOG_WATCHDOG_PERIODS if self.profile.kind == "sim" else DEFAULT_WATCHDOG_PERIODS
             motion = CartesianMotion(

@@ -98,7 +98,7 @@ def collect_dataset(
     try:
         if on_writer is not None:
             on_writer(Path(writer.dir))
-        with cell_for(profile, cell, render_size_px(profile)) as c:
+        with cell_for(profile, cell, render_size_px(profile), stop) as c:
             result = collect(c, profile, p0, family, n, writer, progress, stop)
     finally:
         writer.close(end=writer.count >= n)

@@ -96,7 +96,7 @@ def run_trials(
     coarse = load_stage_model(store, object_name, fam.coarse, cfg)
     refine = load_stage_model(store, object_name, fam.refine, cfg) if options.refine else None
     log_path = log_path or trial_log_path(paths, object_name)
-    with TrialLog(log_path) as trial_log, cell_for(profile, cell, render_size_px(profile)) as c:
+    with TrialLog(log_path) as trial_log, cell_for(profile, cell, render_size_px(profile), cancel) as c:
         runner = TrialRunner(
             c, profile, p0, coarse, refine, trial_log, confirm=confirm, cancel_event=cancel,
             on_stage=on_stage, on_prediction=on_prediction,

@@ -1,7 +1,6 @@
 """Collection: the scripted trajectory families around P0, the labels (the pose at a frame's instant
 back to P0), frame capture beside the motion, and the collection loop."""
 
-from app.control.collection.capture import CapturingSafeArm
 from app.control.collection.collect import CollectProgress, CollectResult, collect
 from app.control.collection.labels import StateRing, correction_matrix
 from app.control.collection.trajectories import FAMILIES, FAMILY_FIELDS, Family, family_config, offset_to_pose
@@ -9,7 +8,6 @@ from app.control.collection.trajectories import FAMILIES, FAMILY_FIELDS, Family,
 __all__ = [
     "FAMILIES",
     "FAMILY_FIELDS",
-    "CapturingSafeArm",
     "CollectProgress",
     "CollectResult",
     "Family",

@@ -1,9 +1,9 @@
 """Frame capture during motion: every arm-state read feeds the ring buffer, every new frame is labelled
 with the pose at its own timestamp and handed to a writer thread.
 
-The capture hooks into the motion core through :class:`CapturingSafeArm`, a ``SafeArm`` whose
-``read_state`` also hands the state to a listener. ``CartesianMotion`` reads the state once per control
-cycle, so the ring gets one sample per cycle and frames are labelled while the arm moves, without a
+The capture hooks into the motion core as a listener of the cell's guarded arm
+(``GuardedArm.listening``), which hands it every state read. ``CartesianMotion`` reads the state once per
+control cycle, so the ring gets one sample per cycle and frames are labelled while the arm moves, without a
 second loop and without touching the motion code. The listener only does cheap work (a deque append,
 a pose interpolation); resizing, PNG encoding and disk writes run in :class:`SampleSink`'s thread so the
 500 Hz loop never waits on the disk.
@@ -22,26 +22,12 @@ from typing import Any
 import numpy as np
 
 from app.control.collection.labels import StateRing, frame_label
-from app.control.motion import SafeArm, SafetyFilter
 from app.errors import HardwareError
-from app.hw.contracts import Arm, ArmState, Camera, Frame
+from app.hw.contracts import ArmState, Camera, Frame
 
 log = logging.getLogger(__name__)
 
 SINK_QUEUE_FRAMES = 32  # full-size frames waiting for the disk; beyond that the capture waits
-
-
-class CapturingSafeArm(SafeArm):
-    """The safety gate, plus a listener that sees every state read (one per control cycle)."""
-
-    def __init__(self, arm: Arm, safety_filter: SafetyFilter, listener: Callable[[ArmState], None]) -> None:
-        super().__init__(arm, safety_filter)
-        self._listener = listener
-
-    def read_state(self) -> ArmState:
-        state = super().read_state()
-        self._listener(state)
-        return state
 
 
 class SampleSink:

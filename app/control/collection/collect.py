@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import MotionConfig, Profile
-from app.control.collection.capture import CapturingSafeArm, FrameCapture, RateMeter, SampleSink
+from app.control.collection.capture import FrameCapture, RateMeter, SampleSink
 from app.control.collection.trajectories import (
     Segment,
     check_region_in_workspace,
@@ -34,7 +34,7 @@ from app.control.collection.trajectories import (
     pose_to_offset,
     region_of,
 )
-from app.control.motion import CartesianMotion, SafetyFilter
+from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
 from app.dataset.reader import open_dataset
 from app.geometry import pose_to_matrix, rotation_angle_between
@@ -149,7 +149,7 @@ class _Run:
             c.max_state_gap_s, self.halt, self.stop_event, self._on_sample,
         )  # fmt: skip
         self.capture.quota = self.target - self.start_count
-        self.safe_arm = CapturingSafeArm(cell.arm, SafetyFilter(profile.safety), self.capture)
+        self.safe_arm = guarded_arm(cell)
         transit = self._limits(c.transit_speed_mps, c.transit_rot_speed_radps)
         self.transit = CartesianMotion(self.safe_arm, transit, cancel_event=self.halt)
         self._motions: dict[tuple[float, float], CartesianMotion] = {}
@@ -283,7 +283,8 @@ def collect(
     if resume is not None:
         log.info("resuming at segment %d from %d samples", resume[0], writer.count)
     try:
-        run.run(resume, int(writer.meta.get("seed", 0)))
+        with run.safe_arm.listening(run.capture):  # every state read feeds the capture's ring
+            run.run(resume, int(writer.meta.get("seed", 0)))
     except BaseException:
         run.shutdown(quiet=True)  # the first error is the one to report
         raise

@@ -40,6 +40,7 @@ from app.control.grasping.models import (
 from app.control.grasping.servo import ArmWithHistory, ServoContext, VisualServo
 from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
+from app.control.motion import guarded_arm
 from app.control.p0 import P0
 from app.hw.contracts import Cell
 
@@ -100,7 +101,7 @@ class CoarseToFine:
         self.cell, self.profile, self.p0 = cell, profile, p0
         self.cfg = profile.controller
         self.coarse, self.refine = coarse, refine
-        self.history = history or ArmWithHistory(cell.arm, profile.safety, ring_capacity(profile))
+        self.history = history or ArmWithHistory(guarded_arm(cell), ring_capacity(profile))
         self.fusion = self.cfg.fusion if fusion is None else bool(fusion)
         self.cancel = cancel_event or threading.Event()
         self.on_stage = on_stage

@@ -22,15 +22,15 @@ from typing import Protocol
 
 import numpy as np
 
-from app.config.schema import MotionConfig, SafetyConfig
-from app.control.collection import CapturingSafeArm, StateRing, correction_matrix
+from app.config.schema import MotionConfig
+from app.control.collection import StateRing, correction_matrix
 from app.control.grasping.checks import ServoBox, check_correction
 from app.control.grasping.fusion import TargetEstimator
 from app.control.grasping.models import FailureKind, PredictionEvent, StageFailure, StageModel, StageRecord
-from app.control.motion import SafetyFilter, ServoStream
+from app.control.motion import GuardedArm, ServoStream
 from app.errors import AppError, HardwareError
 from app.geometry import apply_relative
-from app.hw.contracts import Arm, ArmState, Camera, Clock, Frame
+from app.hw.contracts import ArmState, Camera, Clock, Frame
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +39,14 @@ REST_TIMEOUT_S = 0.5
 
 
 class ArmWithHistory:
-    """The safety gate plus a ring of recent arm states: the TCP pose at any recent instant."""
+    """The cell's guarded arm plus a ring of recent arm states: the TCP pose at any recent instant."""
 
-    def __init__(self, arm: Arm, safety_cfg: SafetyConfig, capacity_cycles: int = 500) -> None:
+    def __init__(self, guard: GuardedArm, capacity_cycles: int = 500) -> None:
         self.ring = StateRing(capacity_cycles)
         self.tcp_lo_m: np.ndarray = np.full(3, np.inf)
         self.tcp_hi_m: np.ndarray = np.full(3, -np.inf)
-        self.safe_arm = CapturingSafeArm(arm, SafetyFilter(safety_cfg), self._on_state)
+        self.safe_arm = guard
+        guard.add_listener(self._on_state)  # held weakly: the ring lives as long as this object
         self.reset_excursion()
 
     def _on_state(self, state: ArmState) -> None:

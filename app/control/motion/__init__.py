@@ -12,6 +12,7 @@ from app.control.motion.cartesian import (
     plan_cartesian,
     sample_cartesian,
 )
+from app.control.motion.guarded import GuardedArm, StateListener, StopLatch, guarded_arm
 from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopStats, LoopTimer
 from app.control.motion.safety import SafeArm, SafetyDecision, SafetyFilter
 
@@ -19,6 +20,7 @@ __all__ = [
     "DEFAULT_WATCHDOG_PERIODS",
     "CartesianMotion",
     "CartesianSamples",
+    "GuardedArm",
     "LoopStats",
     "LoopTimer",
     "MoveResult",
@@ -26,6 +28,9 @@ __all__ = [
     "SafetyDecision",
     "SafetyFilter",
     "ServoStream",
+    "StateListener",
+    "StopLatch",
+    "guarded_arm",
     "plan_cartesian",
     "sample_cartesian",
 ]

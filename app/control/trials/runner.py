@@ -41,7 +41,7 @@ from app.control.grasping import (
     stage_errors,
     stage_motion_cfg,
 )
-from app.control.motion import CartesianMotion
+from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
 from app.control.trials.log import TrialLog, summarise
 from app.control.trials.record import TrialRecord, TrialStage
@@ -102,7 +102,7 @@ class TrialRunner:
         self.log = trial_log
         self.confirm, self.on_stage, self.on_prediction = confirm, on_stage, on_prediction
         self.cancel = cancel_event or threading.Event()
-        self.history = ArmWithHistory(cell.arm, profile.safety, ring_capacity(profile))
+        self.history = ArmWithHistory(guarded_arm(cell), ring_capacity(profile))
         t = profile.trials
         period = cell.arm.period_s
         transit_cfg = stage_motion_cfg(
