@@ -257,6 +257,18 @@ def _check(hint: Any, f: dataclasses.Field, value: Any, path: Path | str, key: s
             _check_range(v, meta, path, key, value)
         if meta.get("rects"):
             _check_rects(value, path, key)
+        if meta.get("span") and value[0] > value[1]:
+            raise ConfigError(
+                f"{path}: {key} = {value!r} is an empty range: give [low, high] with low <= high "
+                "(equal values fix it)"
+            )
+        if "choices" in meta:
+            bad = [v for v in value if v not in meta["choices"]]
+            if bad or not value:
+                raise ConfigError(
+                    f"{path}: {key} = {value!r} is not allowed: give one or more of "
+                    f"{', '.join(map(repr, meta['choices']))}"
+                )
         return tuple(item_type(v) for v in value)
     if not _is_type(value, hint):
         raise ConfigError(

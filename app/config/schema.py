@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.config.fields import choice, num, rects, section, text, vec
+from app.config.fields import choice, flag, num, rects, section, span, text, vec
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,21 @@ class CameraConfig:
     mount_offset_m: tuple[float, ...] = vec((0.0, -0.08, 0.06), -0.5, 0.5, "camera in the flange frame")
     mount_tilt_deg: float = num(15.0, -90.0, 90.0, "tilt of the optical axis toward the tool axis")
     max_frame_age_s: float = num(0.2, 0.005, 5.0, "older frames are stale and pause visual control")
-    noise_std: float = num(0.0, 0.0, 50.0, "additive pixel noise, 0-255 scale (twin)")
+    noise_std: float = num(0.0, 0.0, 50.0, "twin: read noise, std on the 0-255 scale, fresh every frame")
+    # The twin's C920-like sensor and lens (twin only: on the real cell the camera is what it is; #17
+    # brings the real camera's controls). 0 / off leaves each effect out.
+    shot_noise: float = num(0.0, 0.0, 4.0, "twin: shot noise gain: std = sqrt(gain * level), 0-255 scale")
+    auto_exposure: bool = flag(False, "twin: auto exposure drives the image mean to ae_target (else locked)")
+    exposure_gain: float = num(1.0, 0.05, 20.0, "twin: locked exposure as an image gain; auto: its start")
+    ae_target: float = num(110.0, 10.0, 245.0, "twin: the mean grey level auto exposure aims at")
+    auto_white_balance: bool = flag(False, "twin: grey-world auto white balance (else locked)")
+    white_balance_k: float = num(5500.0, 2000.0, 12000.0, "twin: locked white balance, colour temperature")
+    auto_time_constant_s: float = num(0.5, 0.01, 10.0, "twin: how fast auto exposure / white balance adapt")
+    distortion_k1: float = num(0.0, -0.5, 0.5, "twin: radial lens distortion r' = r (1 + k1 r^2 + k2 r^4)")
+    distortion_k2: float = num(0.0, -0.5, 0.5, "twin: radial distortion, 4th order")
+    exposure_time_s: float = num(0.0, 0.0, 0.1, "twin: exposure time: motion blur from the camera's motion")
+    jpeg_quality: int = num(0, 0, 100, "twin: MJPEG compression quality (0 = uncompressed)")
+    sim_latency_s: float = num(0.0, 0.0, 0.5, "twin: a frame shows the world this long before its stamp")
 
 
 @dataclass(frozen=True)
@@ -91,7 +105,22 @@ class SceneConfig:
     light_pos_m: tuple[float, ...] = vec((0.3, -0.4, 1.5), -5.0, 5.0)
     light_intensity: float = num(0.8, 0.0, 2.0)
     table_rgb: tuple[float, ...] = vec((0.1, 0.25, 0.75), 0.0, 1.0, "blue background, as in the paper")
-    seed: int = num(0, 0, 2**31 - 1)
+    seed: int = num(0, 0, 2**31 - 1, "texture speckle, table grain and clutter placement")
+    # The look of a real cell (twin): shadows, a textured table, clutter, materials, more lights.
+    shadows: bool = flag(False, "lights cast shadows (arm and fingers shade the table and the object)")
+    shadow_size_px: int = num(1024, 64, 4096, "shadow map side: sized for CPU rendering")
+    table_texture: str = choice(
+        "plain", ("plain", "wood", "fabric", "laminate"), "the table's surface (procedural, seeded)"
+    )
+    clutter_count: int = num(0, 0, 8, "other objects on the table, outside the grasp zone")
+    clutter_clearance_m: float = num(0.12, 0.04, 0.6, "clutter stays this far from the object's place")
+    object_rgb: tuple[float, ...] = vec(
+        (-1.0, -1.0, -1.0), -1.0, 1.0, "the object's body colour; -1 keeps the object's own"
+    )
+    object_label: bool = flag(False, "a printed label on the object's side")
+    specular: float = num(0.1, 0.0, 1.0, "specular reflection of the table and objects")
+    light_count: int = num(1, 1, 3, "lights: the key light plus fill lights around it")
+    light_temperature_k: float = num(5500.0, 2000.0, 12000.0, "the lights' colour temperature")
 
 
 @dataclass(frozen=True)
@@ -307,10 +336,52 @@ class TrialsConfig:
     start_offset_m: float = num(0.02, 0.0, 0.3, "random start offset up to +- this in x and y")
     object_offset_m: float = num(0.02, 0.0, 0.3, "twin: random object offset from its taught place, +- x, y")
     yaw_range_deg: float = num(0.0, 0.0, 180.0, "twin: random object yaw within +- this (--yaw-range)")
+    placement: str = choice(
+        "near",
+        ("near", "view"),
+        "twin: near: object within +- object_offset_m of its taught place; view: uniform over where it "
+        "lies fully inside the camera's view from the start pose (the paper's protocol)",
+    )
+    view_margin_m: float = num(0.005, 0.0, 0.1, "view placement: the object keeps this far inside the view")
+    accuracy_mm: float = num(5.0, 0.1, 100.0, "accurate: TCP within this of the true pre-grasp pose at close")
+    accuracy_deg: float = num(5.0, 0.1, 180.0, "... and within this of its yaw")
     object_width_mm: float = num(0.0, 0.0, 160.0, "gripper verifier: expected grip width (0 = any grip)")
     transit_speed_mps: float = num(0.15, 0.001, 1.0, "moves between trials (start, return)")
     seed: int = num(0, 0, 2**31 - 1)
     log_dir: str = text("trials", "default folder of trial logs and batch summaries")
+
+
+@dataclass(frozen=True)
+class RandomizeConfig:
+    """[randomize]: twin scenes drawn from seeds (app/sim/randomize.py): scene K is the same images for
+    the same K. Each range is (low, high); a range with low == high fixes the value."""
+
+    per: str = choice(
+        "off",
+        ("off", "session", "segment", "trial"),
+        "draw a scene once per session, per collection segment, per trial, or never",
+    )
+    seed: int = num(0, 0, 2**31 - 1, "scene K is drawn from (seed, K): held-out sets use unseen seeds")
+    light_count: tuple[int, ...] = span((1, 3), 1, 3, "number of lights")
+    light_offset_m: float = num(0.4, 0.0, 2.0, "key light position: +- this in x, y, z")
+    light_intensity: tuple[float, ...] = span((0.5, 1.1), 0.0, 2.0)
+    light_temperature_k: tuple[float, ...] = span((3000.0, 7500.0), 2000.0, 12000.0)
+    table_textures: tuple[str, ...] = field(
+        default=("plain", "wood", "fabric", "laminate"),
+        metadata={"choices": ("plain", "wood", "fabric", "laminate"), "doc": "the tables drawn among"},
+    )
+    table_rgb_jitter: float = num(0.15, 0.0, 1.0, "table colour: +- this per channel")
+    clutter_count: tuple[int, ...] = span((0, 4), 0, 8)
+    object_rgb_jitter: float = num(0.1, 0.0, 1.0, "object colour: +- this per channel")
+    object_label_probability: float = num(0.0, 0.0, 1.0, "share of scenes with a label on the object")
+    object_scale: tuple[float, ...] = span((1.0, 1.0), 0.5, 1.5, "object size factor (drawn per session)")
+    object_mass_scale: tuple[float, ...] = span((0.7, 1.3), 0.1, 10.0)
+    object_friction: tuple[float, ...] = span((0.6, 1.2), 0.05, 3.0, "sliding friction")
+    exposure_gain: tuple[float, ...] = span((0.8, 1.25), 0.05, 20.0, "locked exposure drawn from this")
+    white_balance_k: tuple[float, ...] = span((4500.0, 6500.0), 2000.0, 12000.0)
+    noise_std: tuple[float, ...] = span((0.0, 3.0), 0.0, 50.0, "read noise")
+    mount_offset_mm: float = num(0.0, 0.0, 20.0, "camera bumped: +- this in each axis of the flange frame")
+    mount_tilt_deg: float = num(0.0, 0.0, 10.0, "... and tilted by up to this about each axis")
 
 
 @dataclass(frozen=True)
@@ -346,6 +417,7 @@ class Profile:
     collect: CollectConfig = section(CollectConfig)
     controller: ControllerConfig = section(ControllerConfig)
     trials: TrialsConfig = section(TrialsConfig)
+    randomize: RandomizeConfig = section(RandomizeConfig)
     # provenance (set by the loader and by with_overrides, never by a TOML file): the file loaded, the
     # hash of its files (and of the overrides on top, in turn), and those overrides
     source_path: str = ""
