@@ -2,11 +2,14 @@
 
     python bench/bench_table2.py [--models-root models] [--samples 400] [--train-dataset DIR]
                                  [--repeats 300] [--only FAMILY[,FAMILY]] [--held-out-root DIR]
-                                 [--held-out-set A|B]
+                                 [--held-out-set A|B|R[,...]]
 
 - held-out error: for every model of the store, a fresh dataset of its family collected on paths the
   model never saw (other zig-zag rows and yaw sweep, other cone start grid, heights and yaws, another
-  seed), then ``app.learn.evaluate.evaluate_dirs``: translation (mm) and rotation (rad, the paper's sum
+  seed); set R takes A's paths in randomised twin scenes (``[randomize]``, a new scene per segment drawn
+  from a seed no collection uses: lights, table, clutter, object colour, camera exposure, white balance
+  and noise), so its rows beside A's show what a scene the model never saw costs. Then
+  ``app.learn.evaluate.evaluate_dirs``: translation (mm) and rotation (rad, the paper's sum
   over the three axes) errors, and the accuracy (t < 5 mm and r < 5 deg).
 - training time (``--train-dataset``, e.g. the demo's 2,750-sample cone run): the profile's own
   ``[train]`` recipe (64 x 64, Adam 1e-4 halved on plateau) run to its early stop; wall time, epochs,
@@ -17,7 +20,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import tempfile
 import threading
@@ -58,6 +60,9 @@ HELD_OUT_SETS = {
         "cone-rot": {"side_m": 0.036, "grid": 3, "heights": 5, "yaw_steps": 3},
     }),
 }  # fmt: skip
+# Held-out scenes: set R is A's paths, each segment in its own randomised scene from an unseen seed.
+HELD_OUT_SETS["R"] = HELD_OUT_SETS["A"]
+HELD_OUT_SCENES = {"R": {"randomize": {"per": "segment", "seed": 424242}}}
 PAPER = (
     "paper Table 2 (real robot): translation 5.3-10 mm, rotation 2.5e-4-0.889 rad across objects x families"
 )
@@ -77,8 +82,8 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: st
     profile = bench_profile(obj, with_yaw=Family.parse(family).has_yaw)
     field = Family.parse(family).field
     seed, paths = HELD_OUT_SETS[held_out_set]
-    fam_cfg = dataclasses.replace(getattr(profile.collect, field), **paths.get(family, {}))
-    profile = dataclasses.replace(profile, collect=dataclasses.replace(profile.collect, **{field: fam_cfg}))
+    changes = {f"collect.{field}": paths.get(family, {}), **HELD_OUT_SCENES.get(held_out_set, {})}
+    profile = profile.with_overrides(changes, reason=f"held-out set {held_out_set}")
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
     writer = open_writer(cprofile, p0, family, n, seed, out, root / "data", "sim")
@@ -136,19 +141,30 @@ def main() -> None:
     parser.add_argument("--only", default="", help="comma-separated families (default: every model)")
     parser.add_argument("--held-out-root", default=None, help="keep the held-out sets here and reuse them")
     parser.add_argument(
-        "--held-out-set", choices=sorted(HELD_OUT_SETS), default="A", help="which paths (above)"
+        "--held-out-set",
+        default="A",
+        help=f"which sets, comma-separated, of {', '.join(sorted(HELD_OUT_SETS))}",
     )
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-table2-"))
     held_out_root = Path(args.held_out_root) if args.held_out_root else work / "held_out"
+    sets = args.held_out_set.split(",")
+    unknown = sorted(set(sets) - set(HELD_OUT_SETS))
+    if unknown:
+        parser.error(
+            f"unknown held-out set(s) {', '.join(unknown)}: choose among {', '.join(sorted(HELD_OUT_SETS))}"
+        )
     only = {f for f in args.only.split(",") if f}
     models = [m for m in ModelStore(args.models_root).list_models() if not only or m["family"] in only]
     rows = []
-    for m in models:
-        ds = held_out_dataset(m["object"], m["family"], args.samples, held_out_root, args.held_out_set)
+    for m, held_out_set in ((m, s) for m in models for s in sets):
+        ds = held_out_dataset(
+            m["object"], m["family"], args.samples, held_out_root / held_out_set, held_out_set
+        )
         report = evaluate_dirs(m["path"], [ds])
         rows.append(
             {
+                "set": held_out_set,
                 "object": m["object"],
                 "family": m["family"],
                 "arch": m["metadata"].get("arch", {}).get("name"),
@@ -159,20 +175,20 @@ def main() -> None:
                 "r_median_rad": report["rotation_error_rad"]["median"],
                 "accuracy": report["accuracy"],
                 "includes_training_data": report["includes_training_data"],
-                "latency": latency(Path(m["path"]), args.repeats),
+                "latency": latency(Path(m["path"]), args.repeats) if held_out_set == sets[0] else None,
             }
         )
     print(machine_line())
-    print(f"held-out set {args.held_out_set} ({held_out_root})")
+    print(f"held-out sets {', '.join(sets)} ({held_out_root}); R: randomised scenes, unseen seeds")
     print(
-        "\n| object | family | held-out samples | translation mean / median (mm) | rotation mean / median "
-        "(rad) | accuracy 5 mm & 5 deg | latency p50 / p99 (ms) |"
+        "\n| object | family | set | held-out samples | translation mean / median (mm) "
+        "| rotation mean / median (rad) | accuracy 5 mm & 5 deg | latency p50 / p99 (ms) |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         lat = r["latency"] or {"p50_ms": float("nan"), "p99_ms": float("nan")}
         print(
-            f"| {r['object']} | {r['family']} | {r['samples']} "
+            f"| {r['object']} | {r['family']} | {r['set']} | {r['samples']} "
             f"| {r['t_mean_mm']:.2f} / {r['t_median_mm']:.2f} "
             f"| {r['r_mean_rad']:.4f} / {r['r_median_rad']:.4f} | {100 * r['accuracy']:.1f} % "
             f"| {lat['p50_ms']:.2f} / {lat['p99_ms']:.2f} |"

@@ -53,12 +53,12 @@ object_offset_m = 0.015
 )
 
 WIDE = LabelRange(np.full(3, -0.3), np.full(3, 0.3), np.pi)
-RECORD_KEYS = [  # format c2f-trial/1: the keys of a trial log line, in their order
+RECORD_KEYS = [  # format c2f-trial/2: the keys of a trial log line, in their order
     "format", "batch_id", "trial_id", "index", "n", "time_utc", "cell_kind", "profile", "object", "p0",
     "models", "fusion", "refine_enabled", "seed", "trial_seed", "yaw_range_deg", "start_pose_in_base",
     "start_offset_m", "placement", "outcome", "failure_kind", "failure_reason", "stages", "verdict",
     "pregrasp_pose_in_base", "tcp_range_m", "servo_box_m", "abort_batch", "started_utc", "return_ok",
-    "duration_s", "wall_s",
+    "duration_s", "wall_s", "mode", "accuracy",
 ]  # fmt: skip
 STAGE_KEYS = [
     "name", "ok", "end_reason", "message", "predictions", "cycles", "duration_s", "final_tcp_pose_in_base",

@@ -119,10 +119,10 @@ def test_servo_box_is_the_workspace_cut_to_the_region_around_p0(profile):
         box.hi_m, [-0.45 + c.box_half_side_m, -0.1 + c.box_half_side_m, 0.145 + c.box_above_p0_m]
     )
     assert box.why_outside([-0.45, -0.1, 0.2]) is None
-    assert "outside the safety box" in box.why_outside([-0.45 + 0.2, -0.1, 0.2])
+    assert "outside the safety box" in box.why_outside([-0.45 + c.box_half_side_m + 0.01, -0.1, 0.2])
     assert "not finite" in box.why_outside([np.nan, 0, 0])
     with pytest.raises(ConfigError, match="empty"):
-        ServoBox.around_p0(pose([0.95, -0.1, 0.145]), profile.controller, profile.safety)
+        ServoBox.around_p0(pose([0.85 + c.box_half_side_m, -0.1, 0.145]), profile.controller, profile.safety)
 
 
 def test_coarse_policy_never_targets_below_the_safety_height(profile):

@@ -184,7 +184,7 @@ def test_a_record_reads_back_equal_and_writes_back_the_same_bytes(tmp_path):
         (lambda r: r["models"].pop("coarse"), "models.coarse", "is missing"),
         (lambda r: r.update(placement={"offset_xy_m": [0, 0]}), "placement.true_p0_pose_in_base",
          "is missing"),
-        (lambda r: r.update(format="c2f-trial/0"), "format", "is 'c2f-trial/0', not 'c2f-trial/1'"),
+        (lambda r: r.update(format="c2f-trial/0"), "format", "is 'c2f-trial/0', not one of 'c2f-trial/1'"),
     ],
 )  # fmt: skip
 def test_a_malformed_record_is_refused_naming_the_file_the_line_and_the_field(
@@ -240,3 +240,28 @@ def test_a_trial_stage_of_a_stage_record_carries_its_errors():
     assert stage.to_json() == {**s.to_dict(), "planar_error_m": 0.002, "height_error_m": None,
                                "yaw_error_rad": 0.01}  # fmt: skip
     assert dataclasses.replace(stage, extra={}).to_json().keys() == {*stage.to_json()} - {"fusion"}
+
+
+def test_a_line_of_the_first_format_reads_as_vision_with_accuracy_unknown_and_writes_back_as_it_was():
+    line = record_json(1, "success", 9.0, 2.5)
+    del line["mode"], line["accuracy"]
+    line["format"] = "c2f-trial/1"
+    rec = TrialRecord.from_json(line, "test")
+    assert rec.mode == "vision" and rec.accurate is None and rec.grasped
+    assert rec.to_json() == line and list(rec.to_json()) == list(line)
+
+
+def test_the_summary_counts_grasped_and_accurate_apart():
+    records = [
+        TrialRecord.from_json(record_json(i, outcome, 9.0, 2.5), "test")
+        for i, outcome in enumerate(["success", "success", "failure", "success"])
+    ]
+    records[1].accuracy = {
+        **records[1].accuracy,
+        "accurate": False,
+        "position_error_mm": 7.0,
+    }  # held, but off
+    s = summarise(records)
+    assert (s["grasped"], s["accurate"], s["grasped_and_accurate"]) == (3, 2, 2)
+    assert s["grasped_rate"] == 0.75 and s["accurate_rate"] == 0.5 and s["accurate_ci95"][0] < 0.5
+    assert "accurate (TCP at close" in summary_markdown(s)

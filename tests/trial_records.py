@@ -1,4 +1,4 @@
-"""Trial records for the tests: a complete line of format c2f-trial/1, as the runner writes it."""
+"""Trial records for the tests: a complete line of format c2f-trial/2, as the runner writes it."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def record_json(
         failure_kind = "timeout"
     truth = [0.0, -0.45, 0.145, 3.14159, 0.0, 0.0]
     return {
-        "format": "c2f-trial/1",
+        "format": "c2f-trial/2",
         "batch_id": batch,
         "trial_id": f"{batch}-{i:04d}",
         "index": i,
@@ -74,6 +74,14 @@ def record_json(
         "return_ok": True,
         "duration_s": 12.5,
         "wall_s": 3.5,
+        "mode": "vision",
+        "accuracy": {
+            "accurate": outcome == "success",
+            "position_error_mm": 1.5 if outcome == "success" else 12.0,
+            "yaw_error_deg": 0.5,
+            "tolerance_mm": 5.0,
+            "tolerance_deg": 5.0,
+        },
     }
 
 

@@ -66,6 +66,13 @@ def _human(s: dict[str, Any]) -> str:
             "-" if stat["mean_mm"] is None else f"{stat['mean_mm']:.2f} mean, {stat['median_mm']:.2f} median"
         )
 
+    def share(summary: dict[str, Any], key: str) -> str:
+        value, ci = summary.get(f"{key}_rate"), summary.get("ci95" if key == "grasped" else "accurate_ci95")
+        if value is None or ci is None:
+            return "-"
+        return f"{100 * value:.0f} % ({100 * ci[0]:.0f}-{100 * ci[1]:.0f})"
+
+    b = s.get("blind")
     lines = [
         f"demo ({s['preset']}{', yaw' if s.get('with_yaw') else ''}) on the twin, object {s['object']}, "
         f"{s['wall_s']:.0f} s",
@@ -76,7 +83,19 @@ def _human(s: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|",
         f"| {t['trials']} | {t['successes']} | {rate} | {100 * lo:.1f} - {100 * hi:.1f} % "
         f"| {mm(coarse)} | {mm(refine)} |",
+        "",
+        "| baseline | grasped (Wilson 95 %) | accurate: TCP within 5 mm / 5 deg at close |",
+        "|---|---|---|",
+        f"| vision (coarse + refine) | {share(t, 'grasped')} | {share(t, 'accurate')} |",
+        *(
+            [f"| blind (taught P0, no camera) | {share(b, 'grasped')} | {share(b, 'accurate')} |"]
+            if b
+            else []
+        ),
     ]
+    if b and b.get("grasped_rate") is not None:
+        verdict = "informative" if b["grasped_rate"] <= 0.3 else "NOT informative: the blind grasp passes it"
+        lines.append(f"trial condition: {verdict} (a condition counts where blind grasps <= 30 %)")
     yaw = t.get("yaw_error_after_refine") or {"n": 0}
     if s.get("with_yaw") and yaw["n"]:
         lines.append(

@@ -47,6 +47,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--no-refine", action="store_true", help="grasp straight after the coarse approach")
     parser.add_argument(
+        "--blind", action="store_true",
+        help="the baseline that should fail: no camera, no model, grasp at the taught P0 (a condition it "
+        "passes measures the gripper, not vision)",
+    )  # fmt: skip
+    parser.add_argument(
         "--coarse-family", choices=("cone", "cone-rot"), default=None,
         help="model family of the approach (default controller.coarse_family)",
     )  # fmt: skip
@@ -71,6 +76,7 @@ def _options(args: argparse.Namespace, profile: Profile) -> TrialOptions:
         yaw_range_deg=float(yaw),
         fusion=profile.controller.fusion if args.fusion is None else bool(args.fusion),
         refine=not args.no_refine,
+        mode="blind" if args.blind else "vision",
     )
 
 

@@ -108,7 +108,7 @@ class SceneConfig:
     seed: int = num(0, 0, 2**31 - 1, "texture speckle, table grain and clutter placement")
     # The look of a real cell (twin): shadows, a textured table, clutter, materials, more lights.
     shadows: bool = flag(False, "lights cast shadows (arm and fingers shade the table and the object)")
-    shadow_size_px: int = num(1024, 64, 4096, "shadow map side: sized for CPU rendering")
+    shadow_size_px: int = num(512, 64, 4096, "shadow map side: 512 = 1.6 mm texels, 2 ms at 64 px (RESULTS)")
     table_texture: str = choice(
         "plain", ("plain", "wood", "fabric", "laminate"), "the table's surface (procedural, seeded)"
     )

@@ -10,7 +10,7 @@ same clock, so a frame can be matched to the robot state at its instant.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -142,8 +142,22 @@ class GroundTruth(Protocol):
         """UR pose [x, y, z, rx, ry, rz] of the object centre in the base frame."""
         ...
 
+    @property
+    def object_size_m(self) -> np.ndarray:
+        """Full extents (x, y, z) of the object in its own frame, metres."""
+        ...
+
     def place_object(self, xy_m: np.ndarray, yaw_rad: float) -> None:
         """Stand the object upright on the table at ``xy_m`` (base frame), turned by ``yaw_rad``."""
+        ...
+
+    def camera_pose_in_base(self) -> np.ndarray:
+        """4x4 pose of the wrist camera now: it looks along its -z axis, image x right, image y up."""
+        ...
+
+    def show_scene(self, k: int) -> Any:
+        """Draw scene ``k`` of the profile's ``[randomize]`` ranges and show it (lights, table, clutter,
+        object look, camera mount and sensor); the same ``k`` gives the same images."""
         ...
 
 

@@ -2,13 +2,14 @@
 
 A ``TwinCell`` holds the devices of the contract (``.arm .gripper .camera .clock``; ``.as_cell()``
 gives the plain ``Cell``, with the twin as its ``GroundTruth``) and the twin-only helpers that resets
-and scene randomisation need.
+and scene randomisation need: ``show_scene(k)`` shows drawn scene k (app/sim/randomize.py) without
+recompiling the model.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from app.hw.contracts import Cell
 from app.kinematics import JOINT_LIMITS_RAD
 from app.sim.clock import FastClock, RealtimeClock
 from app.sim.mjcf import object_quat_wxyz
+from app.sim.randomize import SceneDraw, draw_scene
 from app.sim.twin import TwinPhysics
 from app.sim.twin_arm import TwinArm
 from app.sim.twin_camera import TwinCamera
@@ -38,6 +40,7 @@ class TwinCell:
     clock: FastClock | RealtimeClock
     profile: Profile
     seed: int
+    scene_draw: SceneDraw | None = field(default=None)  # the scene shown now; None: the profile's own
 
     kind = "sim"
 
@@ -70,6 +73,15 @@ class TwinCell:
         t[:3, 3] = pos
         return matrix_to_pose(t)
 
+    def camera_pose_in_base(self) -> np.ndarray:
+        """4x4 pose of the wrist camera (MuJoCo's convention: it looks along -z, image y up)."""
+        with self.physics.lock:
+            cam = self.physics.idx.camera
+            t = np.eye(4)
+            t[:3, :3] = np.array(self.physics.data.cam_xmat[cam]).reshape(3, 3)
+            t[:3, 3] = self.physics.data.cam_xpos[cam]
+        return t
+
     def place_object(self, xy_m, yaw_rad: float) -> None:
         """Stand the object upright on the table at ``xy_m`` (base frame) turned by ``yaw_rad``."""
         x, y = (float(v) for v in xy_m)
@@ -98,6 +110,28 @@ class TwinCell:
             self.gripper.teleport(self.profile.gripper.open_width_mm)
         self.clock.sleep(SETTLE_S)
 
+    def show_scene(self, k: int) -> SceneDraw:
+        """Draw scene ``k`` of the profile's [randomize] ranges around the object where it stands and show
+        it: lights, table, clutter, object colour, label, mass and friction, camera mount and sensor.
+
+        Drawn even with ``randomize.per = "off"``. The object's size stays the compiled one (it is drawn
+        per session, see ``build_twin_cell``).
+        """
+        with self.physics.lock:
+            xy = self.physics.object_pos_quat()[0][:2]
+        draw = draw_scene(self.profile, k, object_xy_m=tuple(xy))
+        self._apply(draw)
+        return draw
+
+    def _apply(self, draw: SceneDraw) -> None:
+        self.physics.apply_scene(draw)
+        self.camera._renderer.scene_version += 1  # every renderer uploads the rewritten textures
+        self.camera.apply_sensor(
+            exposure_gain=draw.exposure_gain, white_balance_k=draw.white_balance_k, noise_std=draw.noise_std
+        )
+        self.camera.set_light_temperature(draw.light_temperature_k)
+        self.scene_draw = draw
+
     def close(self) -> None:
         self.as_cell().close()
 
@@ -109,12 +143,14 @@ def build_twin_cell(
 
     ``seed`` (default ``scene.seed``) fixes textures and camera noise; with the fast clock a run
     repeats exactly. ``image_size_px`` (width, height) renders smaller images than the profile's
-    camera for fast collection: the vertical field of view stays the profile's.
+    camera for fast collection: the vertical field of view stays the profile's. With ``randomize.per``
+    other than "off" the cell shows drawn scene 0 (the session's), its object scale compiled in.
     """
     seed = int(profile.scene.seed if seed is None else seed)
     size = image_size_px or (profile.camera.width_px, profile.camera.height_px)
     size = (int(size[0]), int(size[1]))
-    physics = TwinPhysics(profile, size, seed)
+    session = draw_scene(profile, 0) if profile.randomize.per != "off" else None
+    physics = TwinPhysics(profile, size, seed, session.object_scale if session else 1.0)
     clock = RealtimeClock(physics) if profile.sim.clock == "realtime" else FastClock(physics)
     arm = TwinArm(physics, clock, profile, on_close=clock.close)
     gripper = TwinGripper(physics, clock, profile)
@@ -122,6 +158,8 @@ def build_twin_cell(
     cell = TwinCell(physics, arm, gripper, camera, clock, profile, seed)
     with physics.lock:
         gripper.teleport(profile.gripper.open_width_mm)
+    if session is not None:
+        cell._apply(session)
     clock.start()
     log.info(
         "twin cell: %s clock, object %s, camera %dx%d at %.0f fps",

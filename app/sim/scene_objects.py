@@ -6,15 +6,20 @@ point a centred grasp aims at. Extents are full sizes in metres in the object's 
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from app.sim import textures as tx
 
+Painter = Callable[[tuple[float, ...]], tx.TextureFn]  # body colour -> the object's texture maker
+
 # Object contact: friction (slide, torsion, roll) and torsional friction (condim 4) so a held object
 # does not spin about the finger axis.
 OBJECT_CONTACT = 'contype="1" conaffinity="1" condim="4" friction="1.0 0.01 0.0001"'
+TABLE_HALF_M = 1.2  # the table top spans +- this in x and y about the base
 
 
 @dataclass(frozen=True)
@@ -22,7 +27,32 @@ class ObjectSpec:
     name: str
     size_m: tuple[float, float, float]  # full extents x, y, z in the object frame
     mass_kg: float
-    textures: tuple[tx.TextureSpec, ...]
+    texture_kind: str  # "cube" or "2d"
+    texture_px: int
+    body_rgb: tuple[float, float, float]  # the object's own colour (what ``paint`` gets by default)
+    paint: Painter
+
+    @property
+    def texture_name(self) -> str:
+        return f"{self.name}_tex"
+
+    def texture(self, rgb: tuple[float, ...] | None = None, label: bool = False) -> tx.TextureSpec:
+        """The object's texture in body colour ``rgb`` (None: its own), with a printed label or not."""
+        make = self.paint(self.body_rgb if rgb is None else tuple(rgb))
+        if label:
+            make = tx.labelled(make, self.texture_kind)
+        return tx.TextureSpec(self.texture_name, self.texture_kind, self.texture_px, make)
+
+    @property
+    def textures(self) -> tuple[tx.TextureSpec, ...]:
+        return (self.texture(),)
+
+    def scaled(self, factor: float) -> ObjectSpec:
+        """The same object ``factor`` times larger in every direction, its mass with its volume."""
+        if factor == 1.0:
+            return self
+        x, y, z = (float(s * factor) for s in self.size_m)
+        return dataclasses.replace(self, size_m=(x, y, z), mass_kg=float(self.mass_kg * factor**3))
 
     @property
     def rest_height_m(self) -> float:
@@ -141,25 +171,37 @@ OBJECTS: dict[str, ObjectSpec] = {
         "cube",
         (0.05, 0.05, 0.05),
         0.08,
-        (tx.TextureSpec("cube_tex", "cube", 64, tx.noisy_flat((0.035, 0.035, 0.04), 0.2)),),
+        "cube",
+        64,
+        (0.035, 0.035, 0.04),
+        lambda rgb: tx.noisy_flat(rgb, 0.2),
     ),
     "cylinder": ObjectSpec(
         "cylinder",
         (0.045, 0.045, 0.06),
         0.07,
-        (tx.TextureSpec("cylinder_tex", "cube", 64, tx.stripes((0.95, 0.45, 0.05), (0.95, 0.9, 0.8), 6)),),
+        "cube",
+        64,
+        (0.95, 0.45, 0.05),
+        lambda rgb: tx.stripes(rgb, (0.95, 0.9, 0.8), 6),
     ),
     "prism": ObjectSpec(
         "prism",
         (float(_PRISM_VERTEX_DIAMETER_M), _PRISM_FLATS_M, 0.05),
         0.07,
-        (tx.TextureSpec("prism_tex", "2d", 128, tx.checker((0.95, 0.85, 0.1), (0.15, 0.1, 0.05), 6)),),
+        "2d",
+        128,
+        (0.95, 0.85, 0.1),
+        lambda rgb: tx.checker(rgb, (0.15, 0.1, 0.05), 6),
     ),
     "bottle": ObjectSpec(
         "bottle",
         (0.048, 0.048, 0.09),
         0.09,
-        (tx.TextureSpec("bottle_tex", "cube", 64, tx.label_band((0.8, 0.1, 0.1), (0.95, 0.95, 0.9))),),
+        "cube",
+        64,
+        (0.8, 0.1, 0.1),
+        lambda rgb: tx.label_band(rgb, (0.95, 0.95, 0.9)),
     ),
 }
 
@@ -174,3 +216,81 @@ def object_spec(name: str) -> ObjectSpec:
             f"scene.object = {name!r} is not a twin object: choose one of {', '.join(OBJECT_NAMES)}"
         )
     return OBJECTS[name]
+
+
+# --- clutter: other things on the table, outside the grasp zone ----------------------------------
+
+CLUTTER_SLOTS = 8  # bodies pre-allocated in every model: a drawn scene shows 0..8 without recompiling
+CLUTTER_SHAPES = ("box", "cylinder", "sphere")
+CLUTTER_PARK_M = (0.0, 0.0, -0.5)  # an unused slot waits under the table top, inside the model's bounds
+
+
+@dataclass(frozen=True)
+class ClutterItem:
+    """One thing on the table: a static box, upright cylinder or sphere resting on the top."""
+
+    shape: str  # one of CLUTTER_SHAPES
+    size_m: tuple[float, float, float]  # full extents x, y, z (cylinder: x = y = diameter; sphere: all)
+    rgb: tuple[float, float, float]
+    xy_m: tuple[float, float]
+    yaw_rad: float
+
+    @property
+    def footprint_radius_m(self) -> float:
+        """Radius of the circle on the table that holds the item at any yaw."""
+        if self.shape == "box":
+            return float(np.hypot(self.size_m[0], self.size_m[1]) / 2)
+        return self.size_m[0] / 2
+
+    @property
+    def mj_size(self) -> tuple[float, float, float]:
+        """MuJoCo's ``size`` of the geom (half sizes; cylinder radius and half height; sphere radius)."""
+        x, y, z = self.size_m
+        if self.shape == "box":
+            return (x / 2, y / 2, z / 2)
+        if self.shape == "cylinder":
+            return (x / 2, z / 2, 0.0)
+        return (x / 2, 0.0, 0.0)
+
+    @property
+    def half_extents_m(self) -> tuple[float, float, float]:
+        """The geom's bounding box half sizes in its own frame (MuJoCo's ``geom_aabb`` size part)."""
+        x, y, z = self.size_m
+        return (x / 2, y / 2, z / 2)
+
+    @property
+    def bound_radius_m(self) -> float:
+        """Radius of the sphere about the geom's centre that holds it (MuJoCo's ``geom_rbound``)."""
+        x, y, z = (s / 2 for s in self.size_m)
+        if self.shape == "box":
+            return float(np.sqrt(x * x + y * y + z * z))
+        return float(np.hypot(x, z)) if self.shape == "cylinder" else x
+
+    @property
+    def rest_pos_m(self) -> tuple[float, float, float]:
+        return (self.xy_m[0], self.xy_m[1], self.size_m[2] / 2)
+
+
+def clutter_slot_name(i: int) -> str:
+    return f"clutter{i}"
+
+
+def clutter_mjcf(items: tuple[ClutterItem, ...]) -> str:
+    """The clutter slots: ``items`` on the table, the remaining slots parked, transparent and without
+    contacts (a transparent geom is not drawn, so they cost no render time and change no image)."""
+    parts = []
+    for i in range(CLUTTER_SLOTS):
+        name = clutter_slot_name(i)
+        if i < len(items):
+            it = items[i]
+            quat = (np.cos(it.yaw_rad / 2), 0.0, 0.0, np.sin(it.yaw_rad / 2))
+            size = " ".join(f"{v:.6g}" for v in it.mj_size if v > 0)
+            rgba = " ".join(f"{c:.4g}" for c in (*it.rgb, 1.0))
+            pos = " ".join(f"{v:.6g}" for v in it.rest_pos_m)
+            quat_s = " ".join(f"{v:.9g}" for v in quat)
+            geom = f'type="{it.shape}" size="{size}" rgba="{rgba}" contype="1" conaffinity="1"'
+        else:
+            pos, quat_s = " ".join(str(v) for v in CLUTTER_PARK_M), "1 0 0 0"
+            geom = 'type="box" size="0.01 0.01 0.01" rgba="0.5 0.5 0.5 0" contype="0" conaffinity="0"'
+        parts.append(f'<body name="{name}" pos="{pos}" quat="{quat_s}"><geom name="{name}" {geom}/></body>')
+    return "\n".join(parts)

@@ -2,7 +2,11 @@
 
 The MJCF declares each texture as a flat builtin of the right size; :func:`apply_textures` then
 overwrites the pixels in ``model.tex_data`` before any renderer uploads them. Cube textures hold six
-faces stacked vertically (MuJoCo's layout), 2-D textures one image.
+faces stacked vertically (MuJoCo's layout: +x -x +y -y +z -z), 2-D textures one image. A maker returns
+one face (repeated on all six) or, for a cube, all six stacked.
+
+The table textures (wood, fabric, laminate) tile seamlessly: their noise is filtered white noise in the
+Fourier domain, periodic by construction, so a repeated tile shows no seam in the camera's view.
 """
 
 from __future__ import annotations
@@ -80,20 +84,175 @@ def label_band(rgb_body: tuple[float, ...], rgb_label: tuple[float, ...]) -> Tex
     return make
 
 
-def apply_textures(model, specs: list[TextureSpec], seed: int) -> None:
-    """Write the generated pixels of every spec into ``model.tex_data`` (call before rendering)."""
+# The printed label: paper with a dark frame, a logo block and two lines of "text".
+LABEL_RGB = (0.95, 0.94, 0.9)
+INK_RGB = (0.08, 0.08, 0.1)
+
+
+def _paint_label(img: np.ndarray, rows: slice, cols: slice) -> None:
+    """Paint a label into ``img[rows, cols]`` in place (a centred-looking print at any orientation)."""
+    patch = img[rows, cols]
+    h, w = patch.shape[:2]
+    patch[:] = _to_u8(np.asarray(LABEL_RGB))
+    ink = _to_u8(np.asarray(INK_RGB))
+    b = max(1, min(h, w) // 16)
+    patch[:b], patch[-b:], patch[:, :b], patch[:, -b:] = ink, ink, ink, ink
+    patch[h // 4 : h // 4 + max(1, h // 5), w // 5 : w // 5 + max(1, w // 4)] = ink  # logo block
+    for frac in (0.55, 0.72):  # two lines of text
+        r = int(frac * h)
+        patch[r : r + max(1, h // 12), w // 5 : 4 * w // 5] = ink
+
+
+def labelled(make: TextureFn, kind: str) -> TextureFn:
+    """``make`` with a printed label on the object's sides: the four side faces of a cube texture, or
+    two opposite flats of the prism's 2-D strip (whose caps sample the same image, so they show part)."""
+
+    def make_labelled(size: int, rng: np.random.Generator) -> np.ndarray:
+        img = np.array(make(size, rng), dtype=np.uint8)
+        if kind == "cube":
+            img = np.concatenate([img] * 6, axis=0) if img.shape[0] == size else img
+            for face in range(4):
+                lo = face * size
+                _paint_label(img, slice(lo + size // 4, lo + 3 * size // 4), slice(size // 5, 4 * size // 5))
+        else:
+            for strip in (1, 4):
+                cols = slice(strip * size // 6 + size // 48, (strip + 1) * size // 6 - size // 48)
+                _paint_label(img, slice(3 * size // 10, 7 * size // 10), cols)
+        return img
+
+    return make_labelled
+
+
+def _wrap_upsample(a: np.ndarray, fy: int, fx: int) -> np.ndarray:
+    """``a`` enlarged ``fy`` x ``fx`` times by linear interpolation that wraps around (stays tileable)."""
+    for axis, f in ((0, fy), (1, fx)):
+        if f == 1:
+            continue
+        n = a.shape[axis]
+        pos = np.arange(n * f, dtype=np.float32) / f
+        i0 = pos.astype(np.int64)
+        w = (pos - i0).reshape((-1, 1) if axis == 0 else (1, -1))
+        a0, a1 = np.take(a, i0, axis=axis), np.take(a, (i0 + 1) % n, axis=axis)
+        a = a0 + w * (a1 - a0)
+    return a
+
+
+def _coarse_factor(size: int, scale_px: float) -> int:
+    """The largest power of two that divides ``size`` and keeps a blob of ``scale_px`` over 2 coarse px."""
+    f = 1
+    while f * 2 <= scale_px / 2 and size % (f * 2) == 0:
+        f *= 2
+    return f
+
+
+def periodic_noise(size: int, rng: np.random.Generator, scale_px: tuple[float, float]) -> np.ndarray:
+    """Seamlessly tiling smooth noise (float32), zero mean and unit std: white noise low-passed by a
+    Gaussian of ``scale_px`` (rows, columns) in the Fourier domain, on a grid as coarse as that allows,
+    then interpolated up (a 512 px tile in a few ms)."""
+    fy, fx = _coarse_factor(size, scale_px[0]), _coarse_factor(size, scale_px[1])
+    ny, nx = size // fy, size // fx
+    white = rng.standard_normal((ny, nx), dtype=np.float32)
+    gy = (np.fft.fftfreq(ny) * scale_px[0] / fy)[:, None]
+    gx = (np.fft.rfftfreq(nx) * scale_px[1] / fx)[None, :]
+    gain = np.exp(-2.0 * np.pi**2 * (gy**2 + gx**2))
+    smooth = np.fft.irfft2(np.fft.rfft2(white) * gain, s=(ny, nx)).astype(np.float32)
+    smooth = (smooth - smooth.mean()) / (smooth.std() + 1e-12)
+    return _wrap_upsample(smooth, fy, fx)
+
+
+def _shade_u8(rgb: tuple[float, ...], shade: np.ndarray) -> np.ndarray:
+    """``rgb`` times a (H, W) brightness map, as uint8 RGB (float32 throughout: the tiles are large)."""
+    img = shade.astype(np.float32, copy=False)[..., None] * (np.asarray(rgb, dtype=np.float32) * 255.0)
+    img += 0.5
+    np.clip(img, 0.0, 255.0, out=img)
+    return img.astype(np.uint8)
+
+
+def wood(rgb: tuple[float, ...]) -> TextureFn:
+    """Four planks along the texture's u axis with warped growth rings and fibres, in ``rgb``."""
+
+    def make(size: int, rng: np.random.Generator) -> np.ndarray:
+        planks = 4
+        v = (np.arange(size, dtype=np.float32) / size)[:, None]
+        plank = (np.arange(size) * planks // size)[:, None]
+        warp = periodic_noise(size, rng, (size / 10, size / 3))
+        phase = rng.uniform(0.0, 1.0, planks).astype(np.float32)[plank]
+        rings = np.cos(np.float32(2 * np.pi) * (24 * v + 0.6 * warp + phase))
+        rings = 0.5 + 0.5 * rings
+        fibre = periodic_noise(size, rng, (1.0, size / 16))
+        tone = rng.uniform(-0.08, 0.08, planks).astype(np.float32)[plank]
+        shade = 0.8 + 0.2 * rings * rings * rings + 0.05 * fibre + tone
+        shade[np.arange(size) % (size // planks) < max(1, size // 256)] = 0.45  # the seams
+        return _shade_u8(rgb, shade)
+
+    return make
+
+
+def fabric(rgb: tuple[float, ...]) -> TextureFn:
+    """A plain weave (threads over and under in a checker) with soft colour mottling, in ``rgb``."""
+
+    def make(size: int, rng: np.random.Generator) -> np.ndarray:
+        thread = 4
+        y, x = np.arange(size)[:, None], np.arange(size)[None, :]
+        over = (x // thread + y // thread) % 2 == 0
+        profile = np.sin(np.pi * (np.arange(thread, dtype=np.float32) + 0.5) / thread)
+        weave = np.where(over, profile[x % thread], profile[y % thread])
+        mottle = periodic_noise(size, rng, (size / 12, size / 12))
+        fuzz = rng.random((size, size), dtype=np.float32)
+        shade = 0.7 + 0.28 * weave + 0.05 * mottle + 0.08 * fuzz
+        return _shade_u8(rgb, shade)
+
+    return make
+
+
+def laminate(rgb: tuple[float, ...]) -> TextureFn:
+    """A smooth laminate: faint clouding with light and dark speckles of one or two pixels, in ``rgb``."""
+
+    def make(size: int, rng: np.random.Generator) -> np.ndarray:
+        shade = 1.0 + 0.03 * periodic_noise(size, rng, (size / 10, size / 10))
+        count = size * size // 40
+        rows, cols = rng.integers(0, size, count), rng.integers(0, size, count)
+        tint = np.where(rng.random(count) < 0.5, 0.65, 1.3).astype(np.float32)
+        shade[rows, cols] = tint
+        big = rng.random(count) < 0.25
+        shade[(rows[big] + 1) % size, cols[big]] = tint[big]
+        shade[rows[big], (cols[big] + 1) % size] = tint[big]
+        return _shade_u8(rgb, shade)
+
+    return make
+
+
+TABLE_TEXTURES: dict[str, Callable[[tuple[float, ...]], TextureFn]] = {
+    "wood": wood,
+    "fabric": fabric,
+    "laminate": laminate,
+}
+
+
+def texture_pixels(spec: TextureSpec, rng: np.random.Generator) -> np.ndarray:
+    """All the pixels of ``spec`` as MuJoCo stores them (six faces for a cube texture)."""
+    img = np.ascontiguousarray(spec.make(spec.size_px, rng))
+    faces = 6 if spec.kind == "cube" else 1
+    return np.concatenate([img] * faces, axis=0) if img.shape[0] == spec.size_px and faces > 1 else img
+
+
+def write_texture(model, name: str, pixels: np.ndarray) -> int:
+    """Write ``pixels`` into texture ``name`` of ``model`` and return its id (renderers must upload it)."""
     import mujoco
 
+    tex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, name)
+    if tex_id < 0:
+        raise KeyError(f"texture {name!r} is not in the model")
+    start = int(model.tex_adr[tex_id])
+    count = pixels.size
+    if int(model.tex_width[tex_id]) * int(model.tex_height[tex_id]) * 3 != count:
+        raise ValueError(f"texture {name!r}: generated size does not match the model's")
+    model.tex_data[start : start + count] = pixels.reshape(-1)
+    return tex_id
+
+
+def apply_textures(model, specs: list[TextureSpec], seed: int) -> None:
+    """Write the generated pixels of every spec into ``model.tex_data`` (call before rendering)."""
     rng = np.random.default_rng(seed)
     for spec in specs:
-        tex_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXTURE, spec.name)
-        if tex_id < 0:
-            raise KeyError(f"texture {spec.name!r} is not in the model")
-        faces = 6 if spec.kind == "cube" else 1
-        face = np.ascontiguousarray(spec.make(spec.size_px, rng))
-        pixels = np.concatenate([face] * faces, axis=0)
-        start = int(model.tex_adr[tex_id])
-        count = pixels.size
-        if int(model.tex_width[tex_id]) * int(model.tex_height[tex_id]) * 3 != count:
-            raise ValueError(f"texture {spec.name!r}: generated size does not match the model's")
-        model.tex_data[start : start + count] = pixels.reshape(-1)
+        write_texture(model, spec.name, texture_pixels(spec, rng))

@@ -17,8 +17,12 @@ import numpy as np
 
 from app.config.schema import Profile
 from app.errors import ConfigError
+from app.sim import mjcf
 from app.sim import mjcf_arm as arm
+from app.sim import scene_objects as so
+from app.sim import textures as tx
 from app.sim.mjcf import compile_model, object_body_name, object_joint_name
+from app.sim.randomize import SceneDraw, light_dir, light_rgb
 from app.sim.scene_objects import ObjectSpec, object_spec
 
 log = logging.getLogger(__name__)
@@ -72,16 +76,44 @@ def _index(model: mujoco.MjModel, spec: ObjectSpec) -> TwinIndex:
     )
 
 
+class SceneRig:
+    """The model parts a drawn scene writes, resolved once, with the compiled values it scales from."""
+
+    def __init__(self, model: mujoco.MjModel, spec: ObjectSpec, idx: TwinIndex) -> None:
+        def oid(kind: mujoco.mjtObj, name: str) -> int:
+            i = mujoco.mj_name2id(model, kind, name)
+            if i < 0:
+                raise KeyError(f"{name!r} is missing from the twin model")
+            return i
+
+        self.lights = [oid(mujoco.mjtObj.mjOBJ_LIGHT, n) for n in mjcf.LIGHT_NAMES]
+        self.table_geom = oid(mujoco.mjtObj.mjOBJ_GEOM, mjcf.TABLE_GEOM)
+        self.table_material = oid(mujoco.mjtObj.mjOBJ_MATERIAL, mjcf.TABLE_TEXTURE)
+        names = [so.clutter_slot_name(i) for i in range(so.CLUTTER_SLOTS)]
+        self.clutter_bodies = [oid(mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
+        self.clutter_geoms = [oid(mujoco.mjtObj.mjOBJ_GEOM, n) for n in names]
+        body = idx.object_body
+        self.object_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body]
+        self.mass0 = float(model.body_mass[body])
+        self.inertia0 = model.body_inertia[body].copy()
+        self.cam_pos0 = model.cam_pos[idx.camera].copy()
+        self.cam_quat0 = model.cam_quat[idx.camera].copy()
+        self.spec = spec
+
+
 class TwinPhysics:
     """Model, data, lock and the per-period step. Not a device itself: the devices share it."""
 
-    def __init__(self, profile: Profile, render_size_px: tuple[int, int], seed: int) -> None:
+    def __init__(
+        self, profile: Profile, render_size_px: tuple[int, int], seed: int, object_scale: float = 1.0
+    ) -> None:
         self.profile = profile
-        self.object = object_spec(profile.scene.object)
-        self.model = compile_model(profile, render_size_px, seed)
+        self.object = object_spec(profile.scene.object).scaled(object_scale)
+        self.model = compile_model(profile, render_size_px, seed, self.object)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         self.idx = _index(self.model, self.object)
+        self.rig = SceneRig(self.model, self.object, self.idx)
         self.lock = threading.RLock()
         self.period_s = float(profile.motion.period_s)
         self.substeps = max(1, round(self.period_s / self.model.opt.timestep))
@@ -166,3 +198,100 @@ class TwinPhysics:
             mujoco.mj_resetData(self.model, self.data)
             self.data.time = t
             self.set_arm_joints(np.asarray(self.profile.arm.home_joints_rad, dtype=float))
+
+    # --- drawn scenes -----------------------------------------------------------------------------
+
+    def apply_scene(self, draw: SceneDraw) -> None:
+        """Write ``draw`` into the model (lights, table, clutter, object, camera mount), under the lock.
+
+        Textures change in ``model.tex_data`` only: renderers must upload them again (the camera's
+        ``scene_version``). The object's size is the compiled one: ``draw.object_scale`` is not applied.
+        The texture pixels are made before the lock is taken: the real-time clock steps meanwhile.
+        """
+        table_px = None
+        if draw.table_texture != "plain":
+            table_px = mjcf.table_texture_pixels(draw.table_texture, draw.table_rgb, draw.texture_seed)
+        texture = self.rig.spec.texture(draw.object_rgb, draw.object_label)
+        object_px = tx.texture_pixels(texture, np.random.default_rng(draw.texture_seed))
+        with self.lock:
+            self._apply_lights(draw)
+            self._apply_table(draw, table_px)
+            self._apply_clutter(draw)
+            tx.write_texture(self.model, texture.name, object_px)
+            self._apply_object(draw)
+            self._apply_camera(draw)
+            # the solver's constants follow the mass; the render's (model extent, centre) stay as compiled
+            m = self.model
+            extent, center, meansize = m.stat.extent, m.stat.center.copy(), m.stat.meansize
+            mujoco.mj_setConst(m, self._scratch)
+            m.stat.extent, m.stat.center, m.stat.meansize = extent, center, meansize
+            mujoco.mj_forward(m, self.data)
+
+    def _apply_lights(self, draw: SceneDraw) -> None:
+        m = self.model
+        for n, light in enumerate(self.rig.lights):
+            on = n < draw.light_count
+            m.light_active[light] = on
+            if not on:
+                continue
+            pos = np.asarray(draw.light_positions_m[n])
+            diffuse = light_rgb(draw.light_intensities[n], draw.light_temperature_k)
+            m.light_pos[light] = pos
+            m.light_dir[light] = light_dir(pos, draw.object_xy_m)
+            m.light_diffuse[light] = diffuse
+            if n == 0 and self.profile.scene.shadows:  # see mjcf._headlight_ambient
+                m.vis.headlight.ambient = mjcf.KEY_AMBIENT * diffuse
+            else:
+                m.light_ambient[light] = mjcf.KEY_AMBIENT * diffuse if n == 0 else 0.0
+
+    def _apply_table(self, draw: SceneDraw, pixels: np.ndarray | None) -> None:
+        m, rig = self.model, self.rig
+        if pixels is None:  # plain: the table's colour, no material (as a plain profile compiles it)
+            m.geom_matid[rig.table_geom] = -1
+            m.geom_rgba[rig.table_geom] = (*draw.table_rgb, 1.0)
+            return
+        tx.write_texture(m, mjcf.TABLE_TEXTURE, pixels)
+        m.geom_matid[rig.table_geom] = rig.table_material
+        m.geom_rgba[rig.table_geom] = (1.0, 1.0, 1.0, 1.0)
+        specular, shininess = mjcf.SURFACES[draw.table_texture]
+        m.mat_specular[rig.table_material] = specular
+        m.mat_shininess[rig.table_material] = shininess
+
+    def _apply_clutter(self, draw: SceneDraw) -> None:
+        m = self.model
+        for i, (body, geom) in enumerate(zip(self.rig.clutter_bodies, self.rig.clutter_geoms, strict=True)):
+            if i >= len(draw.clutter):
+                m.body_pos[body] = so.CLUTTER_PARK_M
+                m.body_quat[body] = (1.0, 0.0, 0.0, 0.0)
+                m.geom_rgba[geom, 3] = 0.0
+                m.geom_contype[geom] = m.geom_conaffinity[geom] = 0
+                m.body_contype[body] = m.body_conaffinity[body] = 0
+                continue
+            item = draw.clutter[i]
+            m.body_pos[body] = item.rest_pos_m
+            m.body_quat[body] = (np.cos(item.yaw_rad / 2), 0.0, 0.0, np.sin(item.yaw_rad / 2))
+            m.geom_type[geom] = int(getattr(mujoco.mjtGeom, f"mjGEOM_{item.shape.upper()}"))
+            m.geom_size[geom] = item.mj_size
+            m.geom_aabb[geom] = (0.0, 0.0, 0.0, *item.half_extents_m)
+            m.geom_rbound[geom] = item.bound_radius_m
+            m.geom_rgba[geom] = (*item.rgb, 1.0)
+            m.geom_contype[geom] = m.geom_conaffinity[geom] = 1
+            m.body_contype[body] = m.body_conaffinity[body] = 1
+
+    def _apply_object(self, draw: SceneDraw) -> None:
+        m, rig, body = self.model, self.rig, self.idx.object_body
+        m.body_mass[body] = rig.mass0 * draw.object_mass_scale
+        m.body_inertia[body] = rig.inertia0 * draw.object_mass_scale
+        m.geom_friction[rig.object_geoms, 0] = draw.object_friction
+
+    def _apply_camera(self, draw: SceneDraw) -> None:
+        m, rig, cam = self.model, self.rig, self.idx.camera
+        m.cam_pos[cam] = rig.cam_pos0 + np.asarray(draw.mount_offset_m)
+        tilt = np.asarray(draw.mount_tilt_rad, dtype=float)
+        angle = float(np.linalg.norm(tilt))
+        bump = np.array([1.0, 0.0, 0.0, 0.0])
+        if angle > 0:
+            mujoco.mju_axisAngle2Quat(bump, tilt / angle, angle)
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, bump, rig.cam_quat0)
+        m.cam_quat[cam] = quat

@@ -6,6 +6,10 @@ read and stops after ``IDLE_AFTER_S`` of cell time without a read, unless pinned
 - fast clock: inside the physics step that crosses the tick, in the stepping thread;
 - real-time clock: the physics thread copies the joints at the tick and a camera thread renders
   them, so rendering never stalls the 500 Hz physics.
+With ``camera.sim_latency_s`` the frame stamped t shows the state at t - latency, and with
+``camera.exposure_time_s`` it is blurred by the camera's motion over the exposure before that: both
+come from a short ring of states pushed every control period. The sensor and lens (gains, white
+balance, blur, distortion, noise, MJPEG) are ``camera_effects.CameraEffects``.
 EGL contexts belong to one thread, so each rendering thread gets its own renderer.
 """
 
@@ -21,11 +25,11 @@ import numpy as np
 from app.config.schema import Profile
 from app.errors import HardwareError
 from app.hw.contracts import Frame
+from app.sim.camera_effects import CameraEffects, StateHistory, scene_motion_px
 
 log = logging.getLogger(__name__)
 
 IDLE_AFTER_S = 1.0
-NOISE_MARGIN_PX = 32  # the noise bank is this much larger than a frame: a random window per frame
 
 
 class _Offscreen:
@@ -44,9 +48,14 @@ class _Offscreen:
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._shape = (height, width, 3)
+        self._scene_version = 0  # the model's textures as uploaded: FrameRenderer.scene_version
 
-    def render(self, model, data, camera) -> np.ndarray:
+    def render(self, model, data, camera, scene_version: int = 0) -> np.ndarray:
         self._gl.make_current()  # several cells may render in one thread
+        if scene_version != self._scene_version:  # a drawn scene rewrote textures: upload them here,
+            for tex_id in range(model.ntex):  # in the thread where this context is current
+                mujoco.mjr_uploadTexture(model, self._context, tex_id)
+            self._scene_version = scene_version
         mujoco.mjv_updateScene(
             model, data, self._option, self._perturb, camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
         )
@@ -66,26 +75,52 @@ class _Offscreen:
 class FrameRenderer:
     """Renders the wrist camera for joints ``qpos``: one renderer and scratch MjData per thread."""
 
-    def __init__(self, model, camera_id: int, size_px: tuple[int, int], noise_std: float, seed: int):
+    def __init__(
+        self,
+        model,
+        camera_id: int,
+        size_px: tuple[int, int],
+        noise_std: float,
+        seed: int,
+        effects: CameraEffects | None = None,
+    ):
+        """``effects`` is the sensor and lens (default: read noise ``noise_std`` only, seeded)."""
         self._model = model
         self._camera_id = camera_id
         self._width, self._height = size_px
-        self._noise_std = float(noise_std)
-        self._rng = np.random.default_rng(seed)
-        self._rng_lock = threading.Lock()
-        self._noise_bank: np.ndarray | None = None
+        fovy = float(model.cam_fovy[camera_id])
+        self.effects = effects or CameraEffects.read_noise_only(noise_std, fovy, seed)
+        table = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table")
+        self._table_z_m = float(model.geom_pos[table][2] + model.geom_size[table][2]) if table >= 0 else 0.0
         self._local = threading.local()
         self._owned: list[tuple[int, _Offscreen]] = []
+        self.scene_version = 0  # bumped when the model's textures change (TwinCell.show_scene)
 
-    def render(self, qpos: np.ndarray) -> np.ndarray:
+    def render(
+        self, qpos: np.ndarray, *, stamp_s: float | None = None, blur_from: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The camera's frame at joints ``qpos``; ``stamp_s`` advances the auto exposure / white
+        balance (None: a preview); ``blur_from`` is the state at the start of the exposure."""
         offscreen, data, camera = self._thread_state()
+        start = None
+        if blur_from is not None:
+            data.qpos[:] = blur_from
+            mujoco.mj_kinematics(self._model, data)
+            mujoco.mj_comPos(self._model, data)
+            mujoco.mj_camlight(self._model, data)  # camera frames come from here, not mj_kinematics
+            cam = self._camera_id
+            start = (data.cam_xpos[cam].copy(), data.cam_xmat[cam].copy())
         data.qpos[:] = qpos
         mujoco.mj_kinematics(self._model, data)
         mujoco.mj_comPos(self._model, data)
         mujoco.mj_camlight(self._model, data)
-        image = offscreen.render(self._model, data, camera)
-        if self._noise_std > 0:
-            image = self._add_noise(image)
+        image = offscreen.render(self._model, data, camera, self.scene_version)
+        motion = None
+        if start is not None:
+            end = (data.cam_xpos[self._camera_id], data.cam_xmat[self._camera_id])
+            size = (self._width, self._height)
+            motion = scene_motion_px(start, end, size, self.effects.fovy_deg, self._table_z_m)
+        image = self.effects.process(image, stamp_s, motion)
         image.setflags(write=False)
         return image
 
@@ -118,18 +153,6 @@ class FrameRenderer:
             self._owned.append((threading.get_ident(), renderer))
         return state
 
-    def _add_noise(self, image: np.ndarray) -> np.ndarray:
-        h, w = image.shape[:2]
-        with self._rng_lock:
-            if self._noise_bank is None:
-                shape = (h + NOISE_MARGIN_PX, w + NOISE_MARGIN_PX, 3)
-                self._noise_bank = self._rng.normal(0.5, self._noise_std, shape).astype(np.float32)
-            dy, dx = self._rng.integers(0, NOISE_MARGIN_PX, size=2)
-        noisy = image.astype(np.float32)
-        noisy += self._noise_bank[dy : dy + h, dx : dx + w]  # the 0.5 mean rounds on truncation
-        np.clip(noisy, 0.0, 255.0, out=noisy)
-        return noisy.astype(np.uint8)
-
 
 class TwinCamera:
     """Implements ``app.hw.contracts.Camera`` on the twin."""
@@ -143,9 +166,17 @@ class TwinCamera:
         # real-time camera thread publishes a frame a render time after its tick, hence more slack.
         slack_s = self._interval_s if clock.realtime else physics.period_s
         self._stale_after_s = self._interval_s + slack_s
+        fovy = float(physics.model.cam_fovy[physics.idx.camera])
+        self._effects = CameraEffects(profile.camera, fovy, profile.scene.light_temperature_k, seed)
         self._renderer = FrameRenderer(
-            physics.model, physics.idx.camera, size_px, profile.camera.noise_std, seed
+            physics.model, physics.idx.camera, size_px, profile.camera.noise_std, seed, self._effects
         )
+        # Latency and exposure: the frame of tick t shows the state at t - latency, blurred by the
+        # camera's motion over the exposure before that; a ring of recent states serves both.
+        self._history: StateHistory | None = None
+        if self._effects.timed:
+            span_s = self._effects.latency_s + self._effects.exposure_time_s + 2 * self._interval_s
+            self._history = StateHistory(physics.model.nq, span_s, physics.period_s)
         self._cond = threading.Condition()
         self._latest: Frame | None = None
         self._seq = 0
@@ -153,7 +184,8 @@ class TwinCamera:
         self._active_until_s = -math.inf
         self._pinned = False
         self._closed = False
-        self._pending: tuple[np.ndarray, float] | None = None  # real-time: joints to render next
+        # real-time: the next job for the camera thread, (qpos, qpos at the exposure start, stamp)
+        self._pending: tuple[np.ndarray, np.ndarray | None, float] | None = None
         self._thread: threading.Thread | None = None
         if clock.realtime:
             self._thread = threading.Thread(target=self._render_loop, name="twin-camera", daemon=True)
@@ -170,8 +202,9 @@ class TwinCamera:
         frame = self._latest
         if frame is None or now - frame.timestamp_s > self._stale_after_s:
             with self._physics.lock:
-                qpos, stamp = self._physics.data.qpos.copy(), self._physics.time_s
-            self._publish(self._renderer.render(qpos), stamp)
+                stamp = self._physics.time_s
+                qpos, start = self._capture_state(stamp)
+            self._publish(self._renderer.render(qpos, stamp_s=stamp, blur_from=start), stamp)
         return self._latest
 
     def wait_newer(self, seq: int, timeout_s: float) -> Frame:
@@ -206,12 +239,29 @@ class TwinCamera:
         """Pin streaming on (frames at every tick even without reads) or back to read-driven."""
         self._pinned = bool(enabled)
 
+    def apply_sensor(self, *, exposure_gain: float, white_balance_k: float, noise_std: float) -> None:
+        """Set the locked exposure gain, white balance (K) and read noise (scene randomisation); with
+        auto exposure / white balance on, the first two are where the loops start from."""
+        self._effects.set_sensor(
+            exposure_gain=exposure_gain, white_balance_k=white_balance_k, noise_std=noise_std
+        )
+
+    def set_light_temperature(self, kelvin: float) -> None:
+        """The scene lights' colour temperature (K), seen through the camera's white balance."""
+        self._effects.set_light_temperature(kelvin)
+
+    @property
+    def effects(self) -> CameraEffects:
+        """The sensor and lens pipeline (its gains show what auto exposure / white balance chose)."""
+        return self._effects
+
     @property
     def streaming(self) -> bool:
         return self._pinned or self._physics.time_s < self._active_until_s
 
     def render_now(self) -> np.ndarray:
-        """An image of the current state, outside the frame sequence (for previews and tests)."""
+        """An image of the current state, outside the frame sequence (for previews and tests): the
+        sensor's gains, lens, noise and compression, but no latency, no blur, and the auto loops hold."""
         with self._physics.lock:
             qpos = self._physics.data.qpos.copy()
         return self._renderer.render(qpos)
@@ -227,18 +277,34 @@ class TwinCamera:
     def _after_period(self) -> None:
         """Physics hook (lock held): at a crossed frame tick, render or hand the state over."""
         now = self._physics.time_s
+        if self._history is not None:
+            self._history.push(now, self._physics.data.qpos)
         if now < self._next_tick_s - 1e-9:
             return
         self._next_tick_s = self._tick_after(now)
         if self._closed or not self.streaming:
             return
-        qpos = self._physics.data.qpos.copy()
+        qpos, start = self._capture_state(now)
         if self._thread is None:
-            self._publish(self._renderer.render(qpos), now)
+            self._publish(self._renderer.render(qpos, stamp_s=now, blur_from=start), now)
         else:
             with self._cond:
-                self._pending = (qpos, now)
+                self._pending = (qpos, start, now)
                 self._cond.notify_all()
+
+    def _capture_state(self, stamp_s: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """(lock held) The state the frame stamped ``stamp_s`` shows, and the state at the start of
+        its exposure (None without an exposure time)."""
+        qpos = self._physics.data.qpos.copy()
+        history = self._history
+        if history is None:
+            return qpos, None
+        latency, exposure = self._effects.latency_s, self._effects.exposure_time_s
+        if latency > 0:
+            shown = history.at(stamp_s - latency)
+            qpos = qpos if shown is None else shown
+        start = history.at(stamp_s - latency - exposure) if exposure > 0 else None
+        return qpos, start
 
     def _render_loop(self) -> None:
         while not self._closed:
@@ -246,7 +312,8 @@ class TwinCamera:
                 self._cond.wait_for(lambda: self._pending is not None or self._closed, 0.5)
                 job, self._pending = self._pending, None
             if job is not None and not self._closed:
-                self._publish(self._renderer.render(job[0]), job[1])
+                qpos, start, stamp = job
+                self._publish(self._renderer.render(qpos, stamp_s=stamp, blur_from=start), stamp)
         self._renderer.release_thread()
 
     def _publish(self, image: np.ndarray, stamp_s: float) -> None:

@@ -227,7 +227,18 @@ def run_demo(
             profile, paths, obj, options, log_path=log_path, cancel=stop, progress=on_trial, title=title
         ),
     )
-    return _finish(out, sizes, profile, p0, datasets, models, trials, timings, started, install_models_root)
+    say(f"blind baseline: {sizes.trials} trials at the taught P0, no camera (it should fail)")
+    blind_options = dataclasses.replace(options, mode="blind", batch_id=f"{options.batch_id}-blind")
+    blind = step(
+        "blind",
+        lambda: run_trials(
+            profile, paths, obj, blind_options, log_path=out / "trials" / "blind.jsonl", cancel=stop,
+            title=f"{title}: blind baseline",
+        ),
+    )  # fmt: skip
+    result = _finish(out, sizes, profile, p0, datasets, models, trials, timings, started, install_models_root)
+    result["blind"] = {**blind.summary, "log": str(blind.log_path), "summary_md": str(blind.summary_md)}
+    return result
 
 
 def _finish(

@@ -93,8 +93,9 @@ def run_trials(
         require_shown_object(cell, object_name)
     p0 = ensure_p0(profile, paths, object_name, profile_arg=profile_arg)
     store = ModelStore(paths.models_root)
-    coarse = load_stage_model(store, object_name, fam.coarse, cfg)
-    refine = load_stage_model(store, object_name, fam.refine, cfg) if options.refine else None
+    blind = options.mode == "blind"  # the baseline: no camera, no model
+    coarse = None if blind else load_stage_model(store, object_name, fam.coarse, cfg)
+    refine = load_stage_model(store, object_name, fam.refine, cfg) if options.refine and not blind else None
     log_path = log_path or trial_log_path(paths, object_name)
     with TrialLog(log_path) as trial_log, cell_for(profile, cell, render_size_px(profile), cancel) as c:
         runner = TrialRunner(

@@ -36,6 +36,7 @@ from app.control.collection.trajectories import (
 )
 from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
+from app.control.scenes import scene_index
 from app.dataset.reader import open_dataset
 from app.geometry import pose_to_matrix, rotation_angle_between
 from app.hw.contracts import Cell
@@ -178,6 +179,7 @@ class _Run:
             if self.halt.is_set() or self.stop_event.is_set():
                 break
             start_pose = offset_to_pose(p0_pose, seg.start)
+            self._show_segment_scene(seed, seg.segment_id)
             if not _near(self.safe_arm.stream_start_pose(), start_pose):
                 self.transit.move_to(start_pose)
                 if self.halt.is_set():
@@ -191,6 +193,14 @@ class _Run:
             self.segments_run += 1
             self.sink.raise_if_failed()
             self.report(force=False)
+
+    def _show_segment_scene(self, seed: int, segment_id: int) -> None:
+        """With ``randomize.per = "segment"`` on the twin: each segment in its own scene, drawn before
+        the move to its start (never while frames are captured)."""
+        truth = self.cell.truth
+        if truth is None or self.profile.randomize.per != "segment":
+            return
+        truth.show_scene(scene_index(seed, segment_id))
 
     def shutdown(self, quiet: bool) -> None:
         """Leave the arm at rest and write every queued sample; ``quiet``: log errors, do not raise."""

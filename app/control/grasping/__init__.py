@@ -11,7 +11,7 @@ from app.control.grasping.models import (
     StageRecord,
     load_stage_model,
 )
-from app.control.grasping.scene import TwinScene, stage_errors
+from app.control.grasping.scene import TwinScene, close_accuracy, stage_errors
 from app.control.grasping.servo import ArmWithHistory
 from app.control.grasping.stages import stage_motion_cfg
 from app.control.grasping.verify import Confirm
@@ -28,6 +28,7 @@ __all__ = [
     "StageModel",
     "StageRecord",
     "TwinScene",
+    "close_accuracy",
     "load_stage_model",
     "ring_capacity",
     "stage_errors",

@@ -42,6 +42,7 @@ from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_tar
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
 from app.control.motion import guarded_arm
 from app.control.p0 import P0
+from app.errors import ConfigError
 from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
@@ -92,8 +93,9 @@ class CoarseToFine:
     """One grasp attempt on a cell (twin or real, the device contracts only)."""
 
     def __init__(
-        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel, refine: StageModel | None = None, *,
-        history: ArmWithHistory | None = None, fusion: bool | None = None,
+        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel | None,
+        refine: StageModel | None = None, *,
+        history: ArmWithHistory | None = None, fusion: bool | None = None, blind: bool = False,
         verifier: GraspVerifier | None = None, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None, on_stage: StageCallback | None = None,
         on_prediction: Callable[[PredictionEvent], None] | None = None,
@@ -103,6 +105,11 @@ class CoarseToFine:
         self.coarse, self.refine = coarse, refine
         self.history = history or ArmWithHistory(guarded_arm(cell), ring_capacity(profile))
         self.fusion = self.cfg.fusion if fusion is None else bool(fusion)
+        self.blind = blind  # the baseline that should fail: no camera, grasp at the taught P0
+        if coarse is None and not blind:
+            raise ConfigError(
+                "a coarse-to-fine attempt needs the coarse stage's model (only --blind runs without)"
+            )
         self.cancel = cancel_event or threading.Event()
         self.on_stage = on_stage
         self.box = ServoBox.around_p0(p0.pose, self.cfg, profile.safety)
@@ -167,12 +174,40 @@ class CoarseToFine:
             self.on_stage(name, out[0] if isinstance(out, tuple) else out)
         return out
 
+    def _blind_stage(self, result: C2FResult) -> np.ndarray:
+        """The blind baseline: straight to the taught P0 (at the refinement height), no camera, no model.
+        Where it grasps as often as vision does, the condition measures the gripper, not vision."""
+        start_s = self.cell.clock.now()
+        pregrasp = np.array(self.p0.pose, dtype=float)
+        pregrasp[2] = self.height_m
+        record = StageRecord("blind", ok=False, end_reason="")
+        result.stages.append(record)
+        if self.on_stage is not None:
+            self.on_stage("blind", None)
+        try:
+            self.grasp_stage.move(pregrasp, "blind approach")
+        except StageFailure as failure:
+            record.end_reason, record.message = failure.kind, failure.reason
+            failure.record = record
+            raise
+        finally:
+            record.duration_s = self.cell.clock.now() - start_s
+            record.final_tcp_pose_in_base = self.history.tcp_pose().tolist()
+        record.ok, record.end_reason = True, "at_p0"
+        record.extra["pregrasp_pose_in_base"] = pregrasp.tolist()
+        if self.on_stage is not None:
+            self.on_stage("blind", record)
+        return pregrasp
+
     def _visual_stages(self, result: C2FResult) -> np.ndarray:
         """Coarse approach, then refinement; returns the pre-grasp pose to descend from."""
+        if self.blind:
+            return self._blind_stage(result)
         period = self.history.safe_arm.period_s
         coarse_cfg = stage_motion_cfg(
             self.profile, period, self.cfg.coarse_speed_mps, self.cfg.rot_speed_radps
         )
+        assert self.coarse is not None  # checked in __init__: only the blind baseline runs without
         policy = CoarsePolicy(self.cfg, self.coarse.with_yaw)
         servo = VisualServo(self.ctx, policy, self.coarse, coarse_cfg, self.cfg.coarse_timeout_s, self.fusion)
         result.stages.append(self._run_stage("coarse", servo.run))

@@ -34,6 +34,7 @@ MOVE_FAILURES = {
     "lift": (FailureKind.LIFT_BLOCKED, FailureKind.LIFT_REFUSED),
     "place": (FailureKind.PLACE_BLOCKED, FailureKind.PLACE_REFUSED),
     "retreat": (FailureKind.RETREAT_BLOCKED, FailureKind.RETREAT_REFUSED),
+    "blind approach": (FailureKind.APPROACH_BLOCKED, FailureKind.APPROACH_REFUSED),
 }
 
 
@@ -81,6 +82,8 @@ class GraspStage:
             self.move(grasp_pose, "descent")
             self.verifier.before_grasp()
             closed = self.gripper.move(self.cfg.close_width_mm, self.force_n, wait=True)
+            self.history.refresh()  # the closing took cell time: where the TCP is as the fingers close
+            record.extra["close_tcp_pose_in_base"] = self.history.tcp_pose().tolist()
             record.extra["gripper_after_close"] = {
                 "width_mm": closed.width_mm,
                 "grip_detected": closed.grip_detected,

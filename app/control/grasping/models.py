@@ -60,10 +60,12 @@ class FailureKind(StrEnum):
     LIFT_BLOCKED = "lift_blocked"
     PLACE_BLOCKED = "place_blocked"
     RETREAT_BLOCKED = "retreat_blocked"
+    APPROACH_BLOCKED = "approach_blocked"  # the blind baseline's move to the taught P0
     DESCENT_REFUSED = "descent_refused"  # ... or the safety filter / the planner refused it
     LIFT_REFUSED = "lift_refused"
     PLACE_REFUSED = "place_refused"
     RETREAT_REFUSED = "retreat_refused"
+    APPROACH_REFUSED = "approach_refused"
     HARDWARE_ERROR = "hardware_error"  # an error the devices raised (app.errors), by its class
     SAFETY_ERROR = "safety_error"
     PLANNING_ERROR = "planning_error"

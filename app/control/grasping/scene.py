@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import Profile
+from app.control.grasping.view import PinholeView, draw_in_view
 from app.control.p0 import P0
+from app.control.scenes import scene_index
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 from app.hw.contracts import GroundTruth
 
@@ -21,10 +23,13 @@ log = logging.getLogger(__name__)
 
 
 class TwinScene:
-    def __init__(self, truth: GroundTruth, taught_object_pose_in_base: np.ndarray, p0: P0) -> None:
+    def __init__(
+        self, truth: GroundTruth, taught_object_pose_in_base: np.ndarray, p0: P0, profile: Profile
+    ) -> None:
         self.cell = truth
         self.taught_object = np.asarray(taught_object_pose_in_base, dtype=float)
         self.p0 = p0
+        self.profile = profile
 
     @classmethod
     def of(cls, truth: GroundTruth | None, p0: P0, profile: Profile) -> TwinScene | None:
@@ -40,21 +45,50 @@ class TwinScene:
             t[:3, 3] = [*profile.scene.object_xy_m, float(cell.object_pose_in_base()[2])]
             taught = matrix_to_pose(t)
             log.info("P0 records no object pose: the profile's object place is taken as the taught one")
-        return cls(cell, np.asarray(taught, dtype=float), p0)
+        return cls(cell, np.asarray(taught, dtype=float), p0, profile)
 
     def place(self, rng: np.random.Generator, offset_m: float, yaw_range_deg: float) -> dict[str, Any]:
-        """Stand the object at a random offset from its taught place; returns what the log records."""
-        offset = rng.uniform(-offset_m, offset_m, size=2) if offset_m > 0 else np.zeros(2)
-        yaw_range = np.radians(yaw_range_deg)
-        dyaw = float(rng.uniform(-yaw_range, yaw_range)) if yaw_range > 0 else 0.0
+        """Stand the object anew (``trials.placement``): near its taught place (within +- ``offset_m``),
+        or anywhere it lies fully inside the camera's view from where the arm is now (the trial's start
+        pose: the paper's protocol); turned by up to +- ``yaw_range_deg``. Returns what the log records."""
+        where = self.profile.trials.placement
         taught = pose_to_matrix(self.taught_object)
-        yaw = yaw_of(taught[:3, :3]) + dyaw
+        if where == "view":
+            yaw_range = np.radians(yaw_range_deg)
+            dyaw = float(rng.uniform(-yaw_range, yaw_range)) if yaw_range > 0 else 0.0
+            yaw = yaw_of(taught[:3, :3]) + dyaw
+            xy = draw_in_view(
+                rng, self.start_view(), self.cell.object_size_m, yaw, self.profile.trials.view_margin_m
+            )
+            offset = xy - taught[:3, 3][:2]
+        else:
+            offset = rng.uniform(-offset_m, offset_m, size=2) if offset_m > 0 else np.zeros(2)
+            yaw_range = np.radians(yaw_range_deg)
+            dyaw = float(rng.uniform(-yaw_range, yaw_range)) if yaw_range > 0 else 0.0
+            yaw = yaw_of(taught[:3, :3]) + dyaw
         self.cell.place_object(taught[:3, 3][:2] + offset, yaw)
-        return self.placement_record(offset, dyaw)
+        return self.placement_record(offset, dyaw, where)
 
-    def placement_record(self, offset_xy_m: np.ndarray, dyaw_rad: float) -> dict[str, Any]:
+    def show_trial_scene(self, seed: int, index: int) -> int | None:
+        """With ``randomize.per = "trial"``: draw trial ``index``'s scene from (``randomize.seed``, batch
+        ``seed``, ``index``) around the placed object and show it; returns the scene index (None: off)."""
+        if self.profile.randomize.per != "trial":
+            return None
+        k = scene_index(seed, index)
+        self.cell.show_scene(k)
+        return k
+
+    def start_view(self) -> PinholeView:
+        """The camera's view from where the arm stands now, with the profile's field of view."""
+        cam = self.profile.camera
+        return PinholeView(self.cell.camera_pose_in_base(), cam.hfov_deg, cam.width_px, cam.height_px)
+
+    def placement_record(
+        self, offset_xy_m: np.ndarray, dyaw_rad: float, where: str = "near"
+    ) -> dict[str, Any]:
         placed = np.asarray(self.cell.object_pose_in_base(), dtype=float)
         return {
+            "placement": where,
             "object_pose_in_base": placed.tolist(),
             "taught_object_pose_in_base": self.taught_object.tolist(),
             "offset_xy_m": np.asarray(offset_xy_m, dtype=float).tolist(),
@@ -84,4 +118,30 @@ def stage_errors(stage: dict[str, Any], true_p0_pose_in_base: np.ndarray | None)
         "planar_error_m": float(np.hypot(*(tcp[:2] - truth[:2]))),
         "height_error_m": float(tcp[2] - truth[2]),
         "yaw_error_rad": float(yaw_of(r_truth.T @ r_tcp)),
+    }
+
+
+def close_accuracy(
+    grasp_stage: dict[str, Any] | None, true_p0_pose_in_base: np.ndarray | None, tolerance_mm: float,
+    tolerance_deg: float,
+) -> dict[str, Any] | None:  # fmt: skip
+    """The paper's accuracy: as the gripper closes, is the TCP within ``tolerance_mm`` (planar, x and y)
+    and ``tolerance_deg`` (yaw about the tool axis) of the true pre-grasp pose of the placed object?
+
+    Planar, because the descent, not vision, sets the height. None when unknown: no ground truth (the
+    real cell) or the gripper never closed."""
+    close = (grasp_stage or {}).get("close_tcp_pose_in_base")
+    if true_p0_pose_in_base is None or close is None or len(close) != 6:
+        return None
+    truth = np.asarray(true_p0_pose_in_base, dtype=float)
+    tcp = np.asarray(close, dtype=float)
+    position_mm = 1e3 * float(np.hypot(*(tcp[:2] - truth[:2])))
+    r_truth, r_tcp = pose_to_matrix(truth)[:3, :3], pose_to_matrix(tcp)[:3, :3]
+    yaw_deg = abs(float(np.degrees(yaw_of(r_truth.T @ r_tcp))))
+    return {
+        "accurate": position_mm <= tolerance_mm and yaw_deg <= tolerance_deg,
+        "position_error_mm": position_mm,
+        "yaw_error_deg": yaw_deg,
+        "tolerance_mm": tolerance_mm,
+        "tolerance_deg": tolerance_deg,
     }

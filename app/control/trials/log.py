@@ -202,11 +202,28 @@ def summarise(records: Sequence[TrialRecord]) -> dict[str, Any]:
         if r.outcome != "success":
             key = "unknown" if r.failure_kind is None else r.failure_kind.value
             reasons[key] = reasons.get(key, 0) + 1
+    # accurate counts on the twin only (ground truth); a trial that never closed the gripper is not
+    truth_known = any(r.true_p0_pose_in_base is not None for r in records)
+    accurate = sum(1 for r in records if r.accurate)
+    grasped_and_accurate = sum(1 for r in records if r.grasped and r.accurate)
     return {
         "trials": n,
-        "successes": successes,
+        "successes": successes,  # grasped: lifted, held, centred (the verifier)
         "success_rate": successes / n if n else None,
         "ci95": [lo, hi],
+        "grasped": successes,
+        "grasped_rate": successes / n if n else None,
+        "accurate": accurate if truth_known else None,
+        "accurate_rate": accurate / n if n and truth_known else None,
+        "accurate_ci95": list(wilson_interval(accurate, n)) if truth_known else None,
+        "grasped_and_accurate": grasped_and_accurate,
+        "close_position_error": _stats(
+            (r.accuracy["position_error_mm"] for r in records if r.accuracy), "mm", lambda v: v
+        ),
+        "close_yaw_error": _stats(
+            (r.accuracy["yaw_error_deg"] for r in records if r.accuracy), "deg", lambda v: v
+        ),
+        "modes": sorted({r.mode for r in records}),
         "failures": reasons,
         "cancelled": cancelled,
         "planar_error_after_coarse": _stats_mm(_planar_error(r, "coarse") for r in records),
@@ -232,6 +249,14 @@ def summary_markdown(summary: dict[str, Any], title: str = "") -> str:
         ("successes", summary["successes"]),
         ("success rate", "-" if rate is None else f"{rate:.3f} (95 % CI {lo:.3f} - {hi:.3f}, Wilson)"),
     ]
+    if summary.get("accurate_rate") is not None:
+        a_lo, a_hi = summary["accurate_ci95"]
+        rows.append(
+            (
+                "accurate (TCP at close within the tolerance of the true pre-grasp pose)",
+                f"{summary['accurate_rate']:.3f} (95 % CI {a_lo:.3f} - {a_hi:.3f}, Wilson)",
+            )
+        )
     for stage in ("coarse", "refine"):
         s = summary[f"planar_error_after_{stage}"]
         rows.append(
@@ -276,13 +301,15 @@ def records_csv(records: Sequence[TrialRecord]) -> str:
     writer.writerow(
         ["trial_id", "batch_id", "outcome", "failure_kind", "failure_reason", "duration_s",
          "coarse_planar_error_mm", "refine_planar_error_mm", "refine_yaw_error_deg", "coarse_frames",
-         "refine_frames"]
+         "refine_frames", "mode", "accurate", "close_position_error_mm", "close_yaw_error_deg"]
     )  # fmt: skip
     for r in records:
         coarse, refine = r.stage("coarse"), r.stage("refine")
         writer.writerow([
             r.trial_id, r.batch_id, r.outcome, r.failure_kind or "", r.failure_reason or "",
             _fmt(r.duration_s, 3), _error_mm(coarse), _error_mm(refine), _yaw_deg(refine),
-            _frames(coarse), _frames(refine),
+            _frames(coarse), _frames(refine), r.mode, "" if r.accurate is None else r.accurate,
+            "" if r.accuracy is None else _fmt(r.accuracy["position_error_mm"], 3),
+            "" if r.accuracy is None else _fmt(r.accuracy["yaw_error_deg"], 3),
         ])  # fmt: skip
     return out.getvalue()

@@ -1,7 +1,8 @@
 """One trial log line as a typed value: :class:`TrialRecord`, with its stages as :class:`TrialStage`.
 
 The runner builds one per trial; :meth:`TrialRecord.to_json` is what the log writes (format
-``c2f-trial/1``: the keys, in their order, are those the log has always had), and
+``c2f-trial/2``: the keys of ``/1``, in their order, then ``mode`` and ``accuracy``; a ``/1`` line read
+back is the vision mode with accuracy unknown, and writes back as it was), and
 :meth:`TrialRecord.from_json` reads a line back and checks every field: a malformed line is a
 DatasetError naming the file, the line and the field. Keys this version does not know are kept
 (``extra``) and written back after the known ones.
@@ -16,7 +17,8 @@ from typing import Any, NoReturn
 from app.control.grasping import STAGE_KEYS, FailureKind, StageRecord
 from app.errors import DatasetError
 
-TRIAL_RECORD_FORMAT = "c2f-trial/1"
+TRIAL_RECORD_FORMAT = "c2f-trial/2"  # /2 adds mode and accuracy at the end of /1's keys
+READABLE_FORMATS = ("c2f-trial/1", TRIAL_RECORD_FORMAT)
 OUTCOMES = ("success", "failure", "cancelled")
 STAGE_ERROR_KEYS = ("planar_error_m", "height_error_m", "yaw_error_rad")
 
@@ -180,7 +182,7 @@ class TrialRecord:
     profile: dict[str, Any]  # name, hash, path
     object_name: str  # "object" in the log
     p0: dict[str, Any]  # pose_in_base, taught_at, grasp_depth_m
-    models: dict[str, Any]  # coarse, refine (null without the refinement): StageModel.info()
+    models: dict[str, Any]  # coarse (null: blind), refine (null without the refinement): StageModel.info()
     fusion: bool
     refine_enabled: bool
     seed: int
@@ -202,8 +204,20 @@ class TrialRecord:
     return_ok: bool
     duration_s: float | None  # cell clock
     wall_s: float
+    mode: str = "vision"  # "blind": the baseline without camera (logs before it existed: vision)
+    accuracy: dict[str, Any] | None = None  # close_accuracy(); None: unknown (real cell, no close)
     format: str = TRIAL_RECORD_FORMAT
     extra: dict[str, Any] = field(default_factory=dict)  # keys this version does not know, kept
+
+    @property
+    def grasped(self) -> bool:
+        """Lifted, held and centred within the finger tolerance: the verifier's success."""
+        return self.outcome == "success"
+
+    @property
+    def accurate(self) -> bool | None:
+        """The TCP within the tolerance of the true pre-grasp pose as the gripper closed (the twin)."""
+        return None if self.accuracy is None else bool(self.accuracy["accurate"])
 
     def stage(self, name: str) -> TrialStage | None:
         """The first stage of that name (coarse, refine, grasp, release), None if the trial had none."""
@@ -249,6 +263,7 @@ class TrialRecord:
             "return_ok": self.return_ok,
             "duration_s": self.duration_s,
             "wall_s": self.wall_s,
+            **({"mode": self.mode, "accuracy": self.accuracy} if self.format != "c2f-trial/1" else {}),
             **self.extra,
         }
 
@@ -257,8 +272,8 @@ class TrialRecord:
         """A log line's object, checked field by field; ``where`` (file and line) heads any error."""
         f = _Fields(data, where)
         fmt = f.text("format")
-        if fmt != TRIAL_RECORD_FORMAT:
-            f.fail("format", f"is {fmt!r}, not {TRIAL_RECORD_FORMAT!r}")
+        if fmt not in READABLE_FORMATS:
+            f.fail("format", f"is {fmt!r}, not one of {', '.join(map(repr, READABLE_FORMATS))}")
         outcome = f.text("outcome")
         if outcome not in OUTCOMES:
             f.fail("outcome", f"is {outcome!r}, not one of {', '.join(OUTCOMES)}")
@@ -303,6 +318,8 @@ class TrialRecord:
             return_ok=f.flag("return_ok"),
             duration_s=f.number("duration_s", nullable=True),
             wall_s=f.number("wall_s"),
+            mode="vision" if fmt == "c2f-trial/1" else f.text("mode"),
+            accuracy=None if fmt == "c2f-trial/1" else _accuracy(f),
         )
         record.extra = f.rest()
         return record
@@ -310,9 +327,19 @@ class TrialRecord:
 
 def _models(f: _Fields) -> dict[str, Any]:
     models = _Fields(f.obj("models"), f.where, "models")
-    models.obj("coarse")
+    models.obj("coarse", nullable=True)  # null: the blind baseline
     models.obj("refine", nullable=True)
     return models.data
+
+
+def _accuracy(f: _Fields) -> dict[str, Any] | None:
+    accuracy = f.obj("accuracy", nullable=True)
+    if accuracy is not None:
+        a = _Fields(accuracy, f.where, "accuracy")
+        a.flag("accurate")
+        a.number("position_error_mm")
+        a.number("yaw_error_deg")
+    return accuracy
 
 
 def _placement(f: _Fields, where: str) -> dict[str, Any] | None:

@@ -37,6 +37,7 @@ from app.control.grasping import (
     StageModel,
     StageRecord,
     TwinScene,
+    close_accuracy,
     ring_capacity,
     stage_errors,
     stage_motion_cfg,
@@ -45,12 +46,15 @@ from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
 from app.control.trials.log import TrialLog, summarise
 from app.control.trials.record import TrialRecord, TrialStage
-from app.errors import AppError
+from app.errors import AppError, ConfigError
 from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
 
 PLACE_SETTLE_S = 0.1  # after placing the object, let it come to rest
+
+
+TRIAL_MODES = ("vision", "blind")
 
 
 @dataclass
@@ -61,8 +65,11 @@ class TrialOptions:
     fusion: bool = False
     refine: bool = True
     batch_id: str = ""
+    mode: str = "vision"  # "blind": the baseline that should fail (no camera: grasp at the taught P0)
 
     def __post_init__(self) -> None:
+        if self.mode not in TRIAL_MODES:
+            raise ConfigError(f"trial mode {self.mode!r} is unknown: choose one of {', '.join(TRIAL_MODES)}")
         if not self.batch_id:
             self.batch_id = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%S.%fZ")
 
@@ -91,7 +98,7 @@ class TrialRunner:
     """Runs trials on one cell; the CLI and the TUI both drive it."""
 
     def __init__(
-        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel, refine: StageModel | None,
+        self, cell: Cell, profile: Profile, p0: P0, coarse: StageModel | None, refine: StageModel | None,
         trial_log: TrialLog | None, *, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None,
         on_stage: Callable[[str, StageRecord | None], None] | None = None,
@@ -142,6 +149,7 @@ class TrialRunner:
         placement = None
         if self.scene is not None:
             placement = self.scene.place(rng, t.object_offset_m, options.yaw_range_deg)
+            placement["scene"] = self.scene.show_trial_scene(options.seed, index)
             self.cell.clock.sleep(PLACE_SETTLE_S)
             self.history.refresh()
         self.history.reset_excursion()
@@ -162,7 +170,7 @@ class TrialRunner:
     def _attempt(self, options: TrialOptions) -> C2FResult:
         controller = CoarseToFine(
             self.cell, self.profile, self.p0, self.coarse, self.refine if options.refine else None,
-            history=self.history, fusion=options.fusion, confirm=self.confirm,
+            history=self.history, fusion=options.fusion, blind=options.mode == "blind", confirm=self.confirm,
             cancel_event=self.cancel,
             on_stage=self.on_stage, on_prediction=self.on_prediction,
         )  # fmt: skip
@@ -211,6 +219,10 @@ class TrialRunner:
         """The trial's record, timed up to now (cell clock and wall clock)."""
         true_p0 = None if placement is None else np.array(placement["true_p0_pose_in_base"])
         stages = [TrialStage.of(s, stage_errors(s.to_dict(), true_p0)) for s in result.stages]
+        blind = options.mode == "blind"
+        grasp = next((s.to_dict() for s in result.stages if s.name == "grasp"), None)
+        t = self.profile.trials
+        accuracy = close_accuracy(grasp, true_p0, t.accuracy_mm, t.accuracy_deg)
         arm_ok = self.cell.arm.read_state().motion_allowed
         return TrialRecord(
             batch_id=options.batch_id,
@@ -231,11 +243,11 @@ class TrialRunner:
                 "grasp_depth_m": self.p0.grasp_depth_m,
             },
             models={
-                "coarse": self.coarse.info(),
-                "refine": self.refine.info() if options.refine and self.refine else None,
+                "coarse": None if blind or self.coarse is None else self.coarse.info(),
+                "refine": self.refine.info() if options.refine and self.refine and not blind else None,
             },
             fusion=options.fusion,
-            refine_enabled=options.refine and self.refine is not None,
+            refine_enabled=options.refine and self.refine is not None and not blind,
             seed=options.seed,
             trial_seed=[options.seed, index],
             yaw_range_deg=options.yaw_range_deg,
@@ -257,6 +269,8 @@ class TrialRunner:
             return_ok=returned,
             duration_s=self.cell.clock.now() - cell_start,
             wall_s=time.monotonic() - wall_start,
+            mode=options.mode,
+            accuracy=accuracy,
         )
 
     @staticmethod

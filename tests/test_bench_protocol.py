@@ -1,0 +1,110 @@
+"""The honest bench's trial protocol on the twin: the paper's placement anywhere in the start view, the
+blind baseline, and the accuracy measure.
+
+The blind baseline needs no model: it grasps at the taught P0 with the camera unused. Where the object
+stands at its taught place it must succeed and be accurate; where the object stands well away it must
+fail. A condition the blind grasp passes measures the gripper, not vision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from c2f_fixtures import twin_profile, write_profile
+
+from app.cell_factory import open_cell
+from app.config import load_profile
+from app.control.collection import offset_to_pose
+from app.control.grasping import TwinScene
+from app.control.grasping.view import object_corners
+from app.control.trials.runner import TrialOptions, TrialRunner
+from app.workflows.paths import Paths
+from app.workflows.teach import ensure_p0
+from app.workflows.trials import run_trials
+
+PROFILE = twin_profile(
+    "bench-protocol-test",
+    """
+[controller]
+descend_speed_mps = 0.15
+lift_m = 0.06
+hold_s = 0.2
+box_half_side_m = 0.2
+[trials]
+start_height_m = 0.12
+start_offset_m = 0.0
+object_offset_m = 0.0
+""",
+)
+
+
+@pytest.fixture(scope="module")
+def profile(tmp_path_factory):
+    return load_profile(write_profile(tmp_path_factory.mktemp("bench_protocol"), PROFILE))
+
+
+@pytest.fixture(scope="module")
+def paths(tmp_path_factory, profile):
+    root = tmp_path_factory.mktemp("bench_protocol_data")
+    p = Paths(root / "data", root / "models", root / "trials")
+    ensure_p0(profile, p, "cube")
+    return p
+
+
+def test_a_paper_placement_never_puts_the_object_outside_the_start_view(profile, paths):
+    view_profile = profile.with_overrides({"trials": {"placement": "view"}}, "test")
+    p0 = ensure_p0(view_profile, paths, "cube")
+    cell = open_cell(view_profile, (160, 120))
+    try:
+        runner = TrialRunner(cell, view_profile, p0, None, None, None)
+        runner.move_to(offset_to_pose(p0.pose, np.array([0.0, 0.0, 0.12, 0.0])))
+        scene = TwinScene.of(cell.truth, p0, view_profile)
+        view = scene.start_view()
+        rng = np.random.default_rng(7)
+        offsets = []
+        for _ in range(150):
+            rec = scene.place(rng, 0.0, 45.0)
+            obj = np.asarray(rec["object_pose_in_base"])
+            yaw = np.arctan2(*_yaw_sin_cos(obj))
+            assert view.sees_all(object_corners(obj[:2], yaw, cell.truth.object_size_m, 0.0)), rec
+            offsets.append(rec["offset_xy_m"])
+        spread = np.ptp(np.array(offsets), axis=0)
+        assert np.all(spread > 0.15), spread  # the region is the view's, not a hand-set +-15 mm
+        # the projection is the camera's own: the dark cube, placed where the view model says the image
+        # centre lies, shows up at the image centre of the rendered frame
+        cam = view.camera_in_base
+        ray = cam[:3, :3] @ np.array([0.0, 0.0, -1.0])
+        centre_z = cell.truth.object_size_m[2] / 2
+        hit = cam[:3, 3] + ray * (centre_z - cam[2, 3]) / ray[2]
+        cell.truth.place_object(hit[:2], 0.0)
+        cell.clock.sleep(0.05)
+        image = cell.camera.latest().image.astype(float)
+        dark = image.sum(axis=2) < 60
+        rows, cols = np.nonzero(dark[: int(0.66 * image.shape[0])])  # above the fingers
+        assert len(rows) > 50
+        assert abs(cols.mean() - image.shape[1] / 2) < 6 and abs(rows.mean() - image.shape[0] / 2) < 6
+    finally:
+        cell.close()
+
+
+def _yaw_sin_cos(pose: np.ndarray) -> tuple[float, float]:
+    from app.geometry import pose_to_matrix
+
+    r = pose_to_matrix(pose)[:3, :3]
+    return float(r[1, 0]), float(r[0, 0])
+
+
+def test_the_blind_baseline_grasps_at_p0_and_fails_where_the_object_moved(profile, paths, tmp_path):
+    at_p0 = run_trials(profile, paths, "cube", TrialOptions(n=1, seed=1, mode="blind", batch_id="b0"))
+    [rec] = at_p0.records
+    assert rec.mode == "blind" and rec.models == {"coarse": None, "refine": None}
+    assert [s.name for s in rec.stages][:2] == ["blind", "grasp"]
+    assert rec.grasped and rec.accurate and rec.accuracy["position_error_mm"] < 2.0
+    moved = profile.with_overrides({"trials": {"placement": "view"}}, "test")
+    far = run_trials(moved, paths, "cube", TrialOptions(n=2, seed=5, mode="blind", batch_id="b1"))
+    offsets = [np.hypot(*r.placement["offset_xy_m"]) for r in far.records]
+    assert max(offsets) > 0.04, offsets  # the view region reaches well beyond the fingers
+    for r, off in zip(far.records, offsets, strict=True):
+        if off > 0.04:  # well beyond the open fingers' reach around the object
+            assert not r.grasped and not r.accurate, (off, r.failure_reason)
+    assert far.summary["accurate_rate"] is not None and far.summary["modes"] == ["blind"]
