@@ -17,6 +17,7 @@ from app.config import load_profile
 from app.control.collection import offset_to_pose
 from app.control.grasping import TwinScene
 from app.control.grasping.view import object_corners
+from app.control.scenes import scene_index
 from app.control.trials.runner import TrialOptions, TrialRunner
 from app.workflows.paths import Paths
 from app.workflows.teach import ensure_p0
@@ -108,3 +109,11 @@ def test_the_blind_baseline_grasps_at_p0_and_fails_where_the_object_moved(profil
         if off > 0.04:  # well beyond the open fingers' reach around the object
             assert not r.grasped and not r.accurate, (off, r.failure_reason)
     assert far.summary["accurate_rate"] is not None and far.summary["modes"] == ["blind"]
+
+
+def test_per_trial_scenes_follow_the_batch_seed_and_the_index(profile, paths):
+    shifted = profile.with_overrides({"randomize": {"per": "trial", "seed": 99}}, "test")
+    run = run_trials(shifted, paths, "cube", TrialOptions(n=2, seed=4, mode="blind", batch_id="s"))
+    assert [r.placement["scene"] for r in run.records] == [scene_index(4, 0), scene_index(4, 1)]
+    plain = run_trials(profile, paths, "cube", TrialOptions(n=1, seed=4, mode="blind", batch_id="p"))
+    assert plain.records[0].placement["scene"] is None
