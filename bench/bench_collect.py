@@ -1,19 +1,21 @@
 """Collection throughput on the twin: labelled samples per wall-clock second.
 
     python bench/bench_collect.py [--family cone] [--samples 2750] [--periods 0,0.01,0.02]
-                                  [--realtime-samples 150]
+                                  [--realtime-samples 150] [--profile bench-paper]
+                                  [--randomize segment]
 
 - fast clock (as fast as the CPU): the family's paper-sized dataset, once per control period in
   ``--periods`` (each sets collect.twin_control_period_s: 0 = motion.period_s, the real UR's 2 ms;
   0.02 = the collection default on the twin's fast clock);
 - real-time clock (paced like the real camera, 30 fps): ``--realtime-samples`` samples.
-Prints one line per run and a JSON summary. Timings depend on the machine and its load.
+``--profile`` picks the scene (``bench-paper``: shadows, fabric table, clutter, the C920-like camera) and
+``--randomize segment`` draws a new scene for every segment. Prints one line per run and a JSON summary.
+Timings depend on the machine and its load.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -52,6 +54,8 @@ def run_once(profile, family: str, samples: int, folder: Path) -> dict:
     ds = open_dataset(folder)
     worst_m = max(label_closure_error(row, p0.pose)[0] for row in ds.rows)
     return {
+        "profile": profile.name,
+        "randomize": profile.randomize.per,
         "clock": profile.sim.clock,
         "period_ms": profile.motion.period_s * 1e3,
         "render_px": list(render_size_px(profile)),
@@ -80,22 +84,23 @@ def main() -> int:
         default=0.0,
         help="control period for the real-time run (0 = profile)",
     )
+    parser.add_argument("--profile", default="sim", help="the scene and camera (a profile name or file)")
+    parser.add_argument("--randomize", default="off", choices=("off", "session", "segment"))
     args = parser.parse_args()
-    base = load_profile("sim")
+    base = load_profile(args.profile).with_overrides(
+        {"randomize": {"per": args.randomize}}, reason="bench_collect --randomize"
+    )
     samples = args.samples or family_config(base.collect, args.family).samples
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, period in enumerate(float(p) for p in args.periods.split(",") if p.strip()):
-            profile = dataclasses.replace(
-                base, collect=dataclasses.replace(base.collect, twin_control_period_s=period)
-            )
+            profile = base.with_overrides({"collect": {"twin_control_period_s": period}}, "bench --periods")
             runs.append(run_once(profile, args.family, samples, Path(tmp) / f"fast{i}"))
             print(json.dumps(runs[-1]), flush=True)
         if args.realtime_samples > 0:
-            profile = dataclasses.replace(base, sim=dataclasses.replace(base.sim, clock="realtime"))
+            profile = base.with_overrides({"sim": {"clock": "realtime"}}, "bench: the real-time run")
             if args.realtime_period > 0:  # a loaded machine cannot pace a 500 Hz twin in Python
-                motion = dataclasses.replace(base.motion, period_s=args.realtime_period)
-                profile = dataclasses.replace(profile, motion=motion)
+                profile = profile.with_overrides({"motion": {"period_s": args.realtime_period}}, "bench")
             try:
                 runs.append(run_once(profile, args.family, args.realtime_samples, Path(tmp) / "realtime"))
             except AppError as exc:  # the real-time twin stalls when the machine lacks the CPU it paces

@@ -19,6 +19,7 @@ from app.control.grasping import TwinScene
 from app.control.grasping.view import object_corners
 from app.control.scenes import scene_index
 from app.control.trials.runner import TrialOptions, TrialRunner
+from app.errors import ConfigError
 from app.workflows.paths import Paths
 from app.workflows.teach import ensure_p0
 from app.workflows.trials import run_trials
@@ -117,3 +118,16 @@ def test_per_trial_scenes_follow_the_batch_seed_and_the_index(profile, paths):
     assert [r.placement["scene"] for r in run.records] == [scene_index(4, 0), scene_index(4, 1)]
     plain = run_trials(profile, paths, "cube", TrialOptions(n=1, seed=4, mode="blind", batch_id="p"))
     assert plain.records[0].placement["scene"] is None
+
+
+def test_the_gripper_opens_to_the_object_width_plus_the_margin(profile, tmp_path):
+    from app.workflows.teach import gripper_opening_mm, teach
+
+    wide = profile.with_overrides({"gripper": {"open_margin_mm": 30.0}}, "test")
+    p0 = teach(wide, Paths(tmp_path / "data"), "cube", from_object=True).p0
+    assert p0.gripper_open_mm == pytest.approx(80.0)  # the 50 mm cube + 30 mm
+    set_by_hand = wide.with_overrides({"trials": {"object_width_mm": 60.0}}, "test")
+    assert gripper_opening_mm(set_by_hand, None) == pytest.approx(90.0)
+    assert gripper_opening_mm(profile, None) == profile.gripper.open_width_mm  # margin 0: as set
+    with pytest.raises(ConfigError, match="object_width_mm"):
+        gripper_opening_mm(wide, None)  # the real cell: nobody knows the width

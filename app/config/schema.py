@@ -39,7 +39,13 @@ class GripperConfig:
     max_width_mm: float = num(160.0, 1.0, 160.0)
     max_force_n: float = num(120.0, 1.0, 120.0)
     grip_force_n: float = num(40.0, 1.0, 120.0)
-    open_width_mm: float = num(100.0, 0.0, 160.0)
+    open_width_mm: float = num(100.0, 0.0, 160.0, "opening before a grasp (when open_margin_mm is 0)")
+    open_margin_mm: float = num(
+        0.0,
+        0.0,
+        100.0,
+        "> 0: open to the object's width + this instead (trials.object_width_mm, or the twin's)",
+    )
     stroke_time_s: float = num(1.4, 0.1, 10.0, "full 160 mm stroke time (twin)")
 
 

@@ -15,7 +15,7 @@ from app.cell_factory import profile_for_object
 from app.config.schema import Profile
 from app.control.p0 import P0, check_reachable, make_p0, p0_pose_from_object
 from app.errors import ConfigError
-from app.hw.contracts import Cell
+from app.hw.contracts import Cell, GroundTruth
 from app.workflows.cells import cell_for, require_shown_object
 from app.workflows.p0_store import list_p0_versions, load_p0, p0_path, save_p0
 from app.workflows.paths import Paths
@@ -43,6 +43,7 @@ def teach(
         )
     with cell_for(profile, cell) as c:
         require_shown_object(c, object_name)
+        opening = gripper_opening_mm(profile, c.truth) if open_mm is None else float(open_mm)
         state = c.arm.read_state()
         pose = np.asarray(state.tcp_pose_in_base, dtype=float)
         extra: dict[str, Any] = {}
@@ -56,7 +57,7 @@ def teach(
     p0 = make_p0(
         object_name, pose,
         profile.teach.grasp_depth_m if grasp_depth_m is None else float(grasp_depth_m),
-        profile.gripper.open_width_mm if open_mm is None else float(open_mm),
+        opening,
         method="from-object" if from_object else "current-pose",
         profile_name=profile.name, profile_hash=profile.source_hash,
         joints_rad=np.asarray(state.joints_rad).tolist(), extra=extra,
@@ -65,6 +66,24 @@ def teach(
     path = save_p0(paths.data_root, p0)
     previous = list_p0_versions(paths.data_root, object_name)[-1] if existed else None
     return TeachResult(p0, path, previous)
+
+
+def gripper_opening_mm(profile: Profile, truth: GroundTruth | None) -> float:
+    """How wide the gripper opens before a grasp: ``gripper.open_width_mm``, or, with
+    ``gripper.open_margin_mm`` > 0, the object's width plus that margin (an operator opens just enough to
+    clear the neighbours): ``trials.object_width_mm``, else on the twin the object's larger side."""
+    g = profile.gripper
+    if g.open_margin_mm <= 0:
+        return float(g.open_width_mm)
+    width_mm = profile.trials.object_width_mm
+    if width_mm <= 0 and truth is not None:
+        width_mm = 1e3 * float(np.max(truth.object_size_m[:2]))
+    if width_mm <= 0:
+        raise ConfigError(
+            "gripper.open_margin_mm needs the object's width: set trials.object_width_mm (mm across the "
+            "fingers), or set open_margin_mm = 0 to open to gripper.open_width_mm"
+        )
+    return min(width_mm + g.open_margin_mm, g.max_width_mm)
 
 
 def ensure_p0(profile: Profile, paths: Paths, object_name: str, profile_arg: str = "sim") -> P0:
