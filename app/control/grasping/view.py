@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.config.schema import Profile
 from app.errors import ConfigError
 from app.geometry import rot_z
 
@@ -110,3 +111,33 @@ def view_region_area_m2(
         view.sees_all(object_corners(np.array([x, y]), yaw_rad, size_m, margin_m)) for x in xs for y in ys
     )
     return inside * step_m * step_m
+
+
+def camera_in_flange(mount_offset_m: np.ndarray, tilt_deg: float) -> np.ndarray:
+    """4x4 pose of the wrist camera in the flange frame, as the twin mounts it (``app/sim/mjcf_arm.py``):
+    at ``mount_offset_m``, image x along flange x, looking along the tool axis turned by ``tilt_deg``
+    toward it; MuJoCo's camera convention (looks along its -z)."""
+    off = np.asarray(mount_offset_m, dtype=float)
+    toward = -np.sign(off[1]) if abs(off[1]) > 1e-9 else 1.0
+    t = np.radians(tilt_deg)
+    view = np.array([0.0, toward * np.sin(t), np.cos(t)])
+    x_axis = np.array([1.0, 0.0, 0.0])
+    y_axis = np.cross(-view, x_axis)
+    out = np.eye(4)
+    out[:3, :3] = np.column_stack([x_axis, y_axis, -view])
+    out[:3, 3] = off
+    return out
+
+
+def view_from_tcp(profile: Profile, tcp_pose_in_base: np.ndarray) -> PinholeView:
+    """The camera's view with the TCP at ``tcp_pose_in_base``, from the profile alone (mount, TCP offset,
+    field of view): what a trial's start pose sees, before the arm is there."""
+    from app.geometry import pose_to_matrix
+
+    flange_tcp = np.eye(4)
+    flange_tcp[:3, 3] = profile.arm.tcp_offset_m
+    cam = profile.camera
+    camera = pose_to_matrix(tcp_pose_in_base) @ np.linalg.inv(flange_tcp) @ camera_in_flange(
+        np.asarray(cam.mount_offset_m), cam.mount_tilt_deg
+    )
+    return PinholeView(camera, cam.hfov_deg, cam.width_px, cam.height_px)
