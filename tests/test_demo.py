@@ -145,6 +145,9 @@ def test_tiny_demo_runs_end_to_end_and_lists_existing_files(tmp_path):
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["ok"] and summary["preset"] == "tiny" and summary["quick"]
     assert summary["trials"]["trials"] == PRESETS["tiny"].trials
+    blind = summary["blind"]  # the baseline beside vision, on the same placements
+    assert blind["trials"] == PRESETS["tiny"].trials and blind["modes"] == ["blind"]
+    assert os.path.exists(blind["log"]) and blind["accurate_rate"] is not None
     lo, hi = summary["trials"]["ci95"]
     assert 0.0 <= lo <= hi <= 1.0
     assert summary["datasets"]["planar"]["samples"] == PRESETS["tiny"].planar_samples
