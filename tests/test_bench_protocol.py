@@ -131,3 +131,29 @@ def test_the_gripper_opens_to_the_object_width_plus_the_margin(profile, tmp_path
     assert gripper_opening_mm(profile, None) == profile.gripper.open_width_mm  # margin 0: as set
     with pytest.raises(ConfigError, match="object_width_mm"):
         gripper_opening_mm(wide, None)  # the real cell: nobody knows the width
+
+
+def test_an_arm_that_cannot_move_back_to_the_start_is_put_home_on_the_twin(profile, paths, monkeypatch):
+    """A failed grasp can leave the wrist where no Cartesian path leads back; the next trial must still
+    run (the twin recovers the arm as an operator would) instead of ending the batch with an error."""
+    from app.errors import PlanningError
+
+    p0 = ensure_p0(profile, paths, "cube")
+    cell = open_cell(profile, (160, 120))
+    try:
+        runner = TrialRunner(cell, profile, p0, None, None, None)
+        real_move, calls, homes = runner.move_to, [], []
+        monkeypatch.setattr(cell.truth, "reset_arm", lambda: homes.append(cell.truth.set_joints(
+            profile.arm.home_joints_rad)))  # fmt: skip
+
+        def stuck_once(pose):
+            calls.append(pose)
+            if len(calls) == 1:
+                raise PlanningError("the nearest inverse kinematics solution needs a 17.7 deg joint jump")
+            real_move(pose)
+
+        monkeypatch.setattr(runner, "move_to", stuck_once)
+        record = runner.run_one(0, TrialOptions(n=1, mode="blind", batch_id="stuck"))
+        assert len(homes) == 1 and record.grasped
+    finally:
+        cell.close()

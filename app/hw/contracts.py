@@ -155,6 +155,10 @@ class GroundTruth(Protocol):
         """4x4 pose of the wrist camera now: it looks along its -z axis, image x right, image y up."""
         ...
 
+    def reset_arm(self) -> None:
+        """Put the arm back at its home joints (the twin's stand-in for an operator recovering it)."""
+        ...
+
     def show_scene(self, k: int) -> Any:
         """Draw scene ``k`` of the profile's ``[randomize]`` ranges and show it (lights, table, clutter,
         object look, camera mount and sensor); the same ``k`` gives the same images."""

@@ -102,6 +102,10 @@ class TwinCell:
         self.arm.place_joints(q)
         self.clock.sleep(settle_s)
 
+    def reset_arm(self) -> None:
+        """The arm back at the profile's home joints (``GroundTruth.reset_arm``)."""
+        self.set_joints(self.profile.arm.home_joints_rad)
+
     def reset(self) -> None:
         """Arm at home, gripper open, object at the profile's place; the cell clock keeps running."""
         with self.physics.lock:

@@ -10,6 +10,11 @@ alone, so any trial can be re-run by itself.
 
 On the twin the planar error of each stage is measured against the true P0 of the placed object (P0
 moved with the object); on the real cell it is unknown (null).
+
+A failed trial (outcome "failure") with a log gets a contact sheet of the frames its controller acted on
+(:mod:`app.control.trials.failure_sheet`), written beside the log before its record, which names it in
+``failure_sheet`` (``{"file": name beside the log, "frames": [[stage, frame_seq], ...]}``; a key the
+record keeps among its ``extra`` ones). ``TrialOptions.failure_sheets = False`` writes none.
 """
 
 from __future__ import annotations
@@ -44,9 +49,10 @@ from app.control.grasping import (
 )
 from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
+from app.control.trials.failure_sheet import SHEET_FRAMES, render_failure_sheet, sheet_file_name, write_sheet
 from app.control.trials.log import TrialLog, summarise
 from app.control.trials.record import TrialRecord, TrialStage
-from app.errors import AppError, ConfigError
+from app.errors import AppError, ConfigError, PlanningError, SafetyError
 from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
@@ -66,6 +72,7 @@ class TrialOptions:
     refine: bool = True
     batch_id: str = ""
     mode: str = "vision"  # "blind": the baseline that should fail (no camera: grasp at the taught P0)
+    failure_sheets: bool = True  # a failed trial's contact sheet beside the log (only with a log)
 
     def __post_init__(self) -> None:
         if self.mode not in TRIAL_MODES:
@@ -144,8 +151,7 @@ class TrialRunner:
         start_pose = offset_to_pose(self.p0.pose, np.array([*start_offset, t.start_height_m, 0.0]))
         wall_start, cell_start = time.monotonic(), self.cell.clock.now()
         started_utc = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds")
-        self._open_gripper()
-        self.move_to(start_pose)
+        self._to_start(start_pose)
         placement = None
         if self.scene is not None:
             placement = self.scene.place(rng, t.object_offset_m, options.yaw_range_deg)
@@ -160,6 +166,7 @@ class TrialRunner:
             started_utc=started_utc, returned=returned, cell_start=cell_start, wall_start=wall_start,
         )  # fmt: skip
         if self.log is not None:  # None: a runner used only for its moves
+            self._failure_sheet(record, result)  # on disk before the record that names it
             self.log.append(record)
         log.info(
             "trial %d/%d: %s%s", index + 1, options.n, record.outcome,
@@ -173,6 +180,7 @@ class TrialRunner:
             history=self.history, fusion=options.fusion, blind=options.mode == "blind", confirm=self.confirm,
             cancel_event=self.cancel,
             on_stage=self.on_stage, on_prediction=self.on_prediction,
+            keep_frames=SHEET_FRAMES if options.failure_sheets and self.log is not None else 0,
         )  # fmt: skip
         try:
             return controller.run()
@@ -180,6 +188,29 @@ class TrialRunner:
             log.error("trial error: %s", exc)
             # the kind as the stages spell it (older logs wrote the class name here: "HardwareError")
             return C2FResult("failure", FailureKind.of_error(exc), str(exc))
+
+    def _failure_sheet(self, record: TrialRecord, result: C2FResult) -> None:
+        """Draw a failed trial's acted-on frames beside the log and name the sheet in the record."""
+        if record.outcome != "failure" or not result.acted_frames or self.log is None:
+            return
+        name = sheet_file_name(self.log.path, record.trial_id)
+        predictions = sum(s.predictions for s in record.stages if s.name in ("coarse", "refine"))
+        title = [
+            f"trial {record.trial_id} ({record.index + 1}/{record.n}), {record.object_name}: FAILED, "
+            f"{record.failure_kind}: {record.failure_reason}",
+            f"{len(result.acted_frames)} of the {predictions} predictions, spread over the attempt (the last "
+            "one included)" + ("" if record.true_p0_pose_in_base is not None else "; no ground truth here"),
+        ]
+        try:
+            image = render_failure_sheet(result.acted_frames, record.true_p0_pose_in_base, title)
+            write_sheet(self.log.path.parent / name, image)
+        except Exception:  # a diagnostic never stops the batch: the record then names no sheet
+            log.exception("the failure sheet of trial %s could not be written", record.trial_id)
+            return
+        record.extra["failure_sheet"] = {
+            "file": name,
+            "frames": [[f.stage, int(f.frame_seq)] for f in result.acted_frames],
+        }
 
     def _return(self, start_pose: np.ndarray, result: C2FResult) -> bool:
         if result.outcome == "cancelled" or self.cancel.is_set():
@@ -192,6 +223,24 @@ class TrialRunner:
             log.error("return to the start pose failed: %s", exc)
             result.failure_reason = (result.failure_reason or "") + f" [return failed: {exc}]"
             return False
+
+    def _to_start(self, start_pose: np.ndarray) -> None:
+        """Open the gripper and move to the trial's start. On the twin, an arm a failed grasp left where no
+        Cartesian path leads back (a wrist near a singularity after the fingers hit something) is put
+        back at its home joints first, as an operator would recover it; on the real cell the error
+        stands (the operator recovers the arm with the pendant)."""
+        try:
+            self._open_gripper()
+            self.move_to(start_pose)
+        except (PlanningError, SafetyError) as exc:
+            if self.scene is None:
+                raise
+            log.warning("the arm cannot move back to the start (%s): the twin puts it at home first", exc)
+            self.history.stop_now()
+            self.scene.cell.reset_arm()
+            self.history.refresh()
+            self._open_gripper()
+            self.move_to(start_pose)
 
     def move_to(self, pose: np.ndarray) -> None:
         """A transit move (trial start, return); from low down it rises first, so it never drags
