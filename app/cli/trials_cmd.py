@@ -1,12 +1,14 @@
 """``python -m app trials``: a headless batch of coarse-to-fine grasp trials.
 
     python -m app trials --profile P --object NAME --n N [--yaw-range DEG] [--seed S] [--log FILE]
-                         [--fusion/--no-fusion] [--no-refine] [--json]
+                         [--fusion/--no-fusion] [--no-refine] [--no-failure-sheets] [--json]
 
 Progress goes to stderr, one line per trial. Every trial appends one JSON line to the log (default
 TRIALS_DIR/OBJECT/trials.jsonl) before the next starts; a markdown and a CSV summary of the batch are
-written next to it. With --json the summary (trials, successes, success_rate, ci95, planar errors
-after coarse and after refine) is one JSON object on stdout. Ctrl-C stops after braking the arm.
+written next to it, and for each failed trial a contact sheet (PNG) of the frames the controller acted on
+with the predicted and the true corrections drawn (LOG_STEM-TRIAL_ID.failure.png). With --json the
+summary (trials, successes, success_rate, ci95, planar errors after coarse and after refine, the sheets)
+is one JSON object on stdout. Ctrl-C stops after braking the arm.
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--no-refine", action="store_true", help="grasp straight after the coarse approach")
     parser.add_argument(
+        "--no-failure-sheets", action="store_true",
+        help="write no contact sheet (PNG of the acted-on frames, predicted and true corrections) per failed "
+        "trial beside the log",
+    )  # fmt: skip
+    parser.add_argument(
         "--blind", action="store_true",
         help="the baseline that should fail: no camera, no model, grasp at the taught P0 (a condition it "
         "passes measures the gripper, not vision)",
@@ -77,6 +84,7 @@ def _options(args: argparse.Namespace, profile: Profile) -> TrialOptions:
         fusion=profile.controller.fusion if args.fusion is None else bool(args.fusion),
         refine=not args.no_refine,
         mode="blind" if args.blind else "vision",
+        failure_sheets=not args.no_failure_sheets,
     )
 
 
@@ -117,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         "log": str(outcome.log_path),
         "summary_md": str(outcome.summary_md),
         "summary_csv": str(outcome.summary_csv),
+        "failure_sheets": [str(p) for p in outcome.failure_sheets],
     }
     title = f"trials {outcome.batch_id}: {args.object}, profile {profile.name}"
     code = emit(args, result, summary_markdown(outcome.summary, title))

@@ -1,6 +1,8 @@
 """Trials: a batch of coarse-to-fine grasp trials with the object's stage models, logged one JSON line
 per trial (crash-safe) and summarised next to the log (markdown and CSV, read back from the log itself:
-what the summary says is what the file holds)."""
+what the summary says is what the file holds). A failed trial's contact sheet (the frames its controller
+acted on, predicted and true corrections drawn) lies beside the log, named in its record and listed at
+the end of the markdown summary."""
 
 from __future__ import annotations
 
@@ -58,6 +60,7 @@ class TrialsOutcome:
     records: list[TrialRecord] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
     cancelled: bool = False
+    failure_sheets: list[Path] = field(default_factory=list)  # beside the log, one per failed trial
 
 
 def trial_log_path(paths: Paths, object_name: str) -> Path:
@@ -70,6 +73,25 @@ def summary_paths(log_path: Path, batch_id: str) -> tuple[Path, Path]:
         log_path.with_name(f"{stem}-{batch_id}.summary.md"),
         log_path.with_name(f"{stem}-{batch_id}.summary.csv"),
     )
+
+
+def failure_sheets(log_path: Path, records: list[TrialRecord]) -> list[tuple[TrialRecord, Path]]:
+    """The failed trials whose record names a contact sheet, with the sheet's path (beside the log)."""
+    out = []
+    for r in records:
+        sheet = r.extra.get("failure_sheet")
+        if isinstance(sheet, dict) and isinstance(sheet.get("file"), str):
+            out.append((r, log_path.with_name(Path(sheet["file"]).name)))  # a bare name, beside the log
+    return out
+
+
+def failure_sheets_markdown(sheets: list[tuple[TrialRecord, Path]]) -> str:
+    """The summary's list of contact sheets (empty without any)."""
+    if not sheets:
+        return ""
+    lines = ["", "### Failure contact sheets (beside the log)", ""]
+    lines += [f"- {r.trial_id} ({r.failure_kind}): `{path.name}`" for r, path in sheets]
+    return "\n".join(lines) + "\n"
 
 
 def run_trials(
@@ -107,6 +129,12 @@ def run_trials(
     summary = summarise(records)
     md_path, csv_path = summary_paths(log_path, options.batch_id)
     heading = title or f"trials {options.batch_id}: {object_name}, profile {profile.name}"
-    write_file_atomic(md_path, summary_markdown(summary, heading).encode())
+    sheets = failure_sheets(log_path, records)
+    write_file_atomic(
+        md_path, (summary_markdown(summary, heading) + failure_sheets_markdown(sheets)).encode()
+    )
     write_file_atomic(csv_path, records_csv(records).encode())
-    return TrialsOutcome(options.batch_id, log_path, md_path, csv_path, records, summary, batch.cancelled)
+    return TrialsOutcome(
+        options.batch_id, log_path, md_path, csv_path, records, summary, batch.cancelled,
+        [path for _, path in sheets],
+    )  # fmt: skip

@@ -13,6 +13,9 @@ Every prediction is sanity-checked before it moves the arm; a failure ends the r
 reason in the result (never an exception for a failed grasp). ``cancel_event`` is checked every cycle;
 the arm is stopped in ``finally``. ``on_stage(name, record_or_None)`` fires at each stage start (None)
 and end; ``on_prediction(PredictionEvent)`` fires for every frame used. The TUI runs this in a worker.
+With ``keep_frames`` > 0 the result's ``acted_frames`` holds up to that many of the frames the visual
+stages acted on, spread over the attempt (:class:`~app.control.grasping.servo.ActedFrames`): the trial
+runner draws them into a failure contact sheet.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from app.control.grasping.models import (
     StageRecord,
     inference_threads,
 )
-from app.control.grasping.servo import ArmWithHistory, ServoContext, VisualServo
+from app.control.grasping.servo import ActedFrame, ActedFrames, ArmWithHistory, ServoContext, VisualServo
 from app.control.grasping.stages import CoarsePolicy, RefinePolicy, oriented_target, stage_motion_cfg
 from app.control.grasping.verify import Confirm, GraspVerifier, Verdict, build_verifier
 from app.control.motion import guarded_arm
@@ -58,6 +61,7 @@ class C2FResult:
     stages: list[StageRecord] = field(default_factory=list)
     verdict: Verdict | None = None
     pregrasp_pose_in_base: list[float] = field(default_factory=list)
+    acted_frames: list[ActedFrame] = field(default_factory=list)  # not in to_dict(): images
 
     @property
     def success(self) -> bool:
@@ -98,9 +102,10 @@ class CoarseToFine:
         history: ArmWithHistory | None = None, fusion: bool | None = None, blind: bool = False,
         verifier: GraspVerifier | None = None, confirm: Confirm | None = None,
         cancel_event: threading.Event | None = None, on_stage: StageCallback | None = None,
-        on_prediction: Callable[[PredictionEvent], None] | None = None,
+        on_prediction: Callable[[PredictionEvent], None] | None = None, keep_frames: int = 0,
     ) -> None:  # fmt: skip
         self.cell, self.profile, self.p0 = cell, profile, p0
+        self.keep_frames = keep_frames  # acted-on frames kept in the result (0: none)
         self.cfg = profile.controller
         self.coarse, self.refine = coarse, refine
         self.history = history or ArmWithHistory(guarded_arm(cell), ring_capacity(profile))
@@ -138,6 +143,7 @@ class CoarseToFine:
     def _run(self) -> C2FResult:
         result = C2FResult("failure", None, None)
         grasping = False
+        self.ctx.frames = ActedFrames(self.keep_frames) if self.keep_frames > 0 else None
         try:
             pregrasp = self._visual_stages(result)
             result.pregrasp_pose_in_base = pregrasp.tolist()
@@ -159,6 +165,8 @@ class CoarseToFine:
             self._fail(result, failure, grasping)
         finally:
             self.history.stop_now()
+            if self.ctx.frames is not None:
+                result.acted_frames = self.ctx.frames.frames()
         log.info(
             "grasp attempt: %s%s",
             result.outcome,

@@ -10,6 +10,10 @@ the stage's policy into a servo target, checked against the servo box, and hande
 stream. A bad prediction or target stops the arm at once (nothing of it is sent); a cancel, a timeout or
 a stage end brakes the stream to rest. Stale frames pause the servo (brake, hold) and stop the trial
 after ``controller.stale_timeout_s``.
+
+With ``ServoContext.frames`` set, every frame the loop acts on (its prediction made; kept also when that
+prediction or its target stopped the stage) goes, downscaled to the dataset's storage size, into a
+bounded :class:`ActedFrames` spread over the whole attempt: the failure contact sheets draw them.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from app.control.grasping.checks import ServoBox, check_correction
 from app.control.grasping.fusion import TargetEstimator
 from app.control.grasping.models import FailureKind, PredictionEvent, StageFailure, StageModel, StageRecord
 from app.control.motion import GuardedArm, ServoStream
+from app.dataset import STORAGE_SIZE, to_storage
 from app.errors import AppError, HardwareError
 from app.geometry import apply_relative
 from app.hw.contracts import ArmState, Camera, Clock, Frame
@@ -36,6 +41,7 @@ log = logging.getLogger(__name__)
 
 REST_SPEED_MPS = 0.005  # after a stop, the arm counts as at rest below this TCP speed
 REST_TIMEOUT_S = 0.5
+ACTED_FRAMES = 12  # frames kept per attempt for the failure contact sheet (~58 kB each at 160x120)
 
 
 class ArmWithHistory:
@@ -86,6 +92,78 @@ class ArmWithHistory:
 
 
 @dataclass
+class ActedFrame:
+    """One frame the servo acted on: its image, the prediction made from it
+    (the correction to P0 in the tool frame at the frame's instant) and the TCP pose at that instant
+    (None only where the state ring no longer reached back that far)."""
+
+    stage: str
+    frame_seq: int
+    frame_timestamp_s: float
+    image: np.ndarray  # (H, W, 3) uint8 RGB; once kept by ActedFrames a copy at most STORAGE_SIZE
+    t_xyz_m: np.ndarray
+    q_wxyz: np.ndarray
+    tcp_pose_in_base: np.ndarray | None
+    refused: str = ""  # the failure kind when this frame's prediction or target stopped the stage
+
+
+class ActedFrames:
+    """``capacity`` acted-on frames (all, when fewer) spread evenly over an attempt, the newest among them.
+
+    Frame ``i`` (counted over the attempt, all stages) is held while ``i`` is a multiple of the stride;
+    when more than ``2 * (capacity - 1)`` are held every other is dropped and the stride doubles, so at
+    most ``2 * capacity - 1`` images are held (1.3 MB at 160 x 120 for 12). :meth:`frames` picks
+    ``capacity - 1`` of them evenly and adds the newest, so the frame that ended the attempt is always
+    there. Only a held frame is downscaled and copied at once (:func:`thumbnail`: 3 us at 160 x 120, 0.6
+    ms from 640 x 480), ever fewer as the stride grows; the newest is held by reference (the camera's
+    frames are shared read-only, never refilled) and downscaled when :meth:`frames` is read."""
+
+    def __init__(self, capacity: int = ACTED_FRAMES) -> None:
+        if capacity < 1:
+            raise ValueError(f"keep at least 1 acted-on frame, got {capacity}")
+        self.capacity = capacity
+        self.count = 0  # frames offered
+        self._held: list[ActedFrame] = []
+        self._stride = 1
+        self._last: ActedFrame | None = None
+        self._last_copied = False  # the newest frame's image is its own copy (not the camera's array)
+
+    def add(self, frame: ActedFrame) -> None:
+        held = self.capacity > 1 and self.count % self._stride == 0
+        if held:
+            frame.image = thumbnail(frame.image)
+            self._held.append(frame)
+            if len(self._held) > 2 * (self.capacity - 1):
+                self._held = self._held[::2]
+                self._stride *= 2
+        self.count += 1
+        self._last, self._last_copied = frame, held
+
+    def frames(self) -> list[ActedFrame]:
+        """``min(capacity, count)`` frames in the order the servo used them, the newest last."""
+        if self._last is None:
+            return []
+        last = self._last
+        earlier = [f for f in self._held if f is not last]
+        n = self.capacity - 1
+        if len(earlier) > n:
+            picks = np.unique(np.round(np.linspace(0, len(earlier) - 1, n)).astype(int))
+            earlier = [earlier[i] for i in picks]
+        if not self._last_copied:
+            last.image = thumbnail(last.image)  # held by reference until now
+            self._last_copied = True
+        return [*earlier, last]
+
+
+def thumbnail(image: np.ndarray) -> np.ndarray:
+    """A copy of a camera image no larger than the dataset's storage size (what the model input came from)."""
+    image = np.asarray(image)
+    if image.shape[1] > STORAGE_SIZE[0] or image.shape[0] > STORAGE_SIZE[1]:
+        return to_storage(image)
+    return np.array(image, dtype=np.uint8, copy=True)
+
+
+@dataclass
 class ServoContext:
     history: ArmWithHistory
     camera: Camera
@@ -95,6 +173,7 @@ class ServoContext:
     stale_timeout_s: float
     cancel: threading.Event
     on_prediction: Callable[[PredictionEvent], None] | None = None
+    frames: ActedFrames | None = None  # where the acted-on frames go (None: none kept)
 
 
 class StagePolicy(Protocol):
@@ -214,11 +293,20 @@ class VisualServo:
         record.predictions += 1
         record.last_t_xyz_m, record.last_q_wxyz = t.tolist(), q.tolist()
         reason = check_correction(t, q, self.model.label_range)
+        pose = ctx.history.pose_at(frame.timestamp_s)
+        acted = None
+        if ctx.frames is not None and (pose is not None or reason is not None):
+            acted = ActedFrame(
+                self.policy.name, frame.seq, frame.timestamp_s, frame.image, t.copy(), q.copy(),
+                None if pose is None else np.array(pose, dtype=float),
+            )  # fmt: skip
+            ctx.frames.add(acted)
         if reason is not None:
+            if acted is not None:
+                acted.refused = FailureKind.BAD_PREDICTION
             raise StageFailure(
                 FailureKind.BAD_PREDICTION, f"{self.policy.name}: {reason}", immediate_stop=True
             )
-        pose = ctx.history.pose_at(frame.timestamp_s)
         if pose is None:
             log.debug("frame %d is older than the state ring: skipped", frame.seq)
             return None
@@ -227,6 +315,8 @@ class VisualServo:
         target = self.policy.command(self.estimate, self.start_pose)
         outside = ctx.box.why_outside(target)
         if outside is not None:
+            if acted is not None:
+                acted.refused = FailureKind.OUTSIDE_BOX
             raise StageFailure(FailureKind.OUTSIDE_BOX, f"{self.policy.name}: {outside}", immediate_stop=True)
         self.stream.set_target(target)
         record.final_target_in_base = target.tolist()

@@ -137,7 +137,9 @@ def view_from_tcp(profile: Profile, tcp_pose_in_base: np.ndarray) -> PinholeView
     flange_tcp = np.eye(4)
     flange_tcp[:3, 3] = profile.arm.tcp_offset_m
     cam = profile.camera
-    camera = pose_to_matrix(tcp_pose_in_base) @ np.linalg.inv(flange_tcp) @ camera_in_flange(
-        np.asarray(cam.mount_offset_m), cam.mount_tilt_deg
+    camera = (
+        pose_to_matrix(tcp_pose_in_base)
+        @ np.linalg.inv(flange_tcp)
+        @ camera_in_flange(np.asarray(cam.mount_offset_m), cam.mount_tilt_deg)
     )
     return PinholeView(camera, cam.hfov_deg, cam.width_px, cam.height_px)
