@@ -171,6 +171,29 @@ class TrainConfig:
     augment_colour: float = num(0.0, 0.0, 0.5, "colour jitter strength (brightness/contrast/gain), 0 = off")
     augment_noise_std: float = num(0.0, 0.0, 0.2, "Gaussian pixel noise, 0-1 scale, 0 = off")
     augment_shift_px: int = num(0, 0, 16, "random image shift up to this many input pixels, 0 = off")
+    # more augmentations (app/learn/augment.py), each drawn per image and off at 0
+    augment_brightness: float = num(0.0, 0.0, 0.9, "exposure-like gain in [1 - this, 1 + this], 0 = off")
+    augment_contrast: float = num(0.0, 0.0, 0.9, "contrast about the mean, x [1 - this, 1 + this], 0 = off")
+    augment_gamma: float = num(0.0, 0.0, 1.0, "gamma x^g, g log-uniform in [1/(1 + this), 1 + this], 0 = off")
+    augment_hue_deg: float = num(0.0, 0.0, 180.0, "hue: chroma rotation (YIQ) by up to +- this, 0 = off")
+    augment_blur_sigma_px: float = num(0.0, 0.0, 3.0, "Gaussian blur, sigma in [0, this] input px, 0 = off")
+    augment_jpeg_quality: int = num(
+        0,
+        0,
+        100,
+        "JPEG-like compression (8x8 block DCT quantisation of the input) at a quality drawn in "
+        "[this, 100]: lower is stronger, 0 = off",
+    )
+    augment_erase_p: float = num(
+        0.0, 0.0, 1.0, "random erasing: chance per image of a rectangle (2-20 % of it) of noise, 0 = off"
+    )
+    input_norm: str = choice(
+        "dataset",
+        ("dataset", "per_image"),
+        "network input: 'dataset' = (x - mean) / std per channel with the training set's statistics; "
+        "'per_image' = each image first standardised by its own mean and std (all channels, outside "
+        "tool_mask), so the exposure drops out; saved with the model",
+    )
     tool_mask: tuple[float, ...] = rects(
         "image parts that move with the camera (the gripper fingers), blanked before the network: their"
         " shading follows the tool's turn, not the object's; x0, y0, x1, y1 fractions per rectangle"
@@ -249,7 +272,7 @@ class PlanarRotFamilyConfig:
 class ConeFamilyConfig:
     """[collect.cone]: straight approaches to P0 from a grid of start poses at several heights."""
 
-    side_m: float = num(0.10, 0.002, 0.5, "side of the start-pose grid, centred above P0")
+    side_m: float = num(0.10, 0.002, 1.0, "side of the start-pose grid, centred above P0")
     grid: int = num(4, 1, 50, "start poses per side of the grid")
     height_min_m: float = num(0.03, 0.0, 0.5, "lowest start height above P0")
     height_max_m: float = num(0.09, 0.0, 0.5, "highest start height above P0")
@@ -262,7 +285,7 @@ class ConeFamilyConfig:
 class ConeRotFamilyConfig:
     """[collect.cone_rot]: the cone with a yaw at each start pose."""
 
-    side_m: float = num(0.10, 0.002, 0.5)
+    side_m: float = num(0.10, 0.002, 1.0)
     grid: int = num(4, 1, 50)
     height_min_m: float = num(0.03, 0.0, 0.5)
     height_max_m: float = num(0.09, 0.0, 0.5)
@@ -291,6 +314,10 @@ class CollectConfig:
     twin_control_period_s: float = num(
         0.02, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s, 500 Hz)"
     )
+    vary_every_segments: int = num(
+        0, 0, 100_000, "real cell: pause every N segments (arm at rest) for the operator to vary the "
+        "scene (lighting, clutter), then go on; 0 = never (the CLI's --vary-every overrides it)",
+    )  # fmt: skip
     planar: PlanarFamilyConfig = section(PlanarFamilyConfig)
     planar_rot: PlanarRotFamilyConfig = section(PlanarRotFamilyConfig)
     cone: ConeFamilyConfig = section(ConeFamilyConfig)

@@ -5,6 +5,12 @@ raw camera frame --``app.dataset.imageproc.to_storage``--> storage image (160x12
 --area resize to S x S (aspect squashed, nothing cropped)--> float [0, 1]
 --per-channel (x - mean) / std with statistics of the training set--> network tensor, where the
 optional tool mask (image rectangles fixed to the camera: the gripper fingers) is set to 0, the mean.
+With ``input_norm = "per_image"`` (``[train]``, saved with the model) each image is first standardised
+by its own mean and std, taken over all three channels and the pixels outside the tool mask: an
+exposure gain (or offset) drops out, while the balance between the channels, the object's colour
+against the table's, is kept (per-channel statistics would also remove white balance, but would blow a
+nearly flat channel, the red of a blue table, up to unit spread). The training set's per-channel
+statistics are then those of the standardised images.
 Translations are learned as ``(t - t_mean_m) / t_scale_m`` with one isotropic scale (the RMS spread of
 the training labels), so the network's error geometry stays Euclidean.
 """
@@ -25,6 +31,8 @@ from app.errors import ModelError
 from app.learn.rotations import decode_rotation
 
 _CHUNK = 256  # images resized per step: bounds the float32 working memory
+INPUT_NORMS = ("dataset", "per_image")  # [train] input_norm
+MIN_IMAGE_STD = 1.0 / 255.0  # per_image: a flatter image is not stretched beyond one grey level per unit
 
 
 @dataclass(frozen=True)
@@ -43,9 +51,19 @@ class Normalisation:
     t_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
     t_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_gain: float = 1.0
+    input_norm: str = "dataset"  # [train] input_norm; models made before it existed: "dataset"
+
+    def __post_init__(self) -> None:
+        if self.input_norm not in INPUT_NORMS:
+            raise ModelError(
+                f"input normalisation {self.input_norm!r} is unknown (this software knows "
+                f"{', '.join(INPUT_NORMS)}): the model was made by a newer version, or its model.json was "
+                f"edited; retrain it"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return {
+            "input_norm": self.input_norm,
             "t_gain": list(self.t_gain),
             "t_offset_m": list(self.t_offset_m),
             "yaw_gain": self.yaw_gain,
@@ -71,6 +89,7 @@ class Normalisation:
             t_gain=_floats3(data.get("t_gain", (1.0, 1.0, 1.0))),  # before: uncalibrated
             t_offset_m=_floats3(data.get("t_offset_m", (0.0, 0.0, 0.0))),
             yaw_gain=float(data.get("yaw_gain", 1.0)),
+            input_norm=str(data.get("input_norm", "dataset")),  # models made before: the dataset's
         )
 
 
@@ -112,30 +131,78 @@ def compute_normalisation(
     t_xyz_m: np.ndarray,
     storage_size_px: tuple[int, int],
     tool_mask: tuple[float, ...] = (),
+    input_norm: str = "dataset",
 ) -> Normalisation:
-    """Statistics of the *training* split (never the validation split), over the unmasked pixels."""
-    # (N, 3, pixels); without a mask a view, not a copy of the whole training set
-    flat = resized.flatten(2)
-    seen = flat[:, :, ~mask_pixels(tuple(tool_mask), int(resized.shape[-1])).flatten()] if tool_mask else flat
-    if seen.shape[-1] == 0:
+    """Statistics of the *training* split (never the validation split), over the unmasked pixels; with
+    ``input_norm = "per_image"`` those of the images each standardised by its own statistics."""
+    if input_norm not in INPUT_NORMS:
+        raise ModelError(f"input_norm {input_norm!r} is unknown: choose one of {', '.join(INPUT_NORMS)}")
+    size = int(resized.shape[-1])
+    keep = ~mask_pixels(tuple(tool_mask), size).flatten() if tool_mask else None
+    if keep is not None and not bool(keep.any()):
         raise ModelError(f"train.tool_mask {list(tool_mask)} covers the whole image: mask only the fingers")
-    mean = seen.mean(dim=(0, 2)).double()
-    std = seen.std(dim=(0, 2)).double().clamp_min(1e-3)  # a flat channel must not divide by 0
+    if input_norm == "per_image":
+        mean, std = _standardised_channel_stats(resized, tuple(tool_mask))
+    else:
+        # (N, 3, pixels); without a mask a view, not a copy of the whole training set
+        flat = resized.flatten(2)
+        seen = flat[:, :, keep] if keep is not None else flat
+        mean = seen.mean(dim=(0, 2)).double()
+        std = seen.std(dim=(0, 2)).double()
+    std = std.clamp_min(1e-3)  # a flat channel must not divide by 0
     t = np.asarray(t_xyz_m, dtype=np.float64)
     t_mean = t.mean(axis=0)
     t_scale = float(np.sqrt(np.mean(np.sum((t - t_mean) ** 2, axis=1)) / 3.0))
     return Normalisation(
-        input_size_px=int(resized.shape[-1]),
+        input_size_px=size,
         storage_size_px=(int(storage_size_px[0]), int(storage_size_px[1])),
         image_mean=_floats3(mean),
         image_std=_floats3(std),
         t_mean_m=_floats3(t_mean),
         t_scale_m=max(t_scale, 1e-4),  # a constant-label set still gets a usable scale
         tool_mask=tuple(float(v) for v in tool_mask),
+        input_norm=input_norm,
     )
 
 
+def _standardised_channel_stats(
+    resized: torch.Tensor, tool_mask: tuple[float, ...]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean and (unbiased) std of the per-image standardised images, unmasked pixels only;
+    chunk by chunk, so the training set is never copied whole."""
+    keep = ~mask_pixels(tool_mask, int(resized.shape[-1])).flatten() if tool_mask else None
+    total = torch.zeros(3, dtype=torch.float64)
+    squares = torch.zeros(3, dtype=torch.float64)
+    count = 0
+    for start in range(0, len(resized), _CHUNK):
+        z = standardise_per_image_inplace(resized[start : start + _CHUNK].clone(), tool_mask).flatten(2)
+        z = (z[:, :, keep] if keep is not None else z).double()
+        total += z.sum(dim=(0, 2))
+        squares += (z * z).sum(dim=(0, 2))
+        count += z.shape[0] * z.shape[2]
+    mean = total / max(count, 1)
+    var = (squares / max(count, 1) - mean * mean) * (count / max(count - 1, 1))
+    return mean, var.clamp_min(0.0).sqrt()
+
+
+def standardise_per_image_inplace(resized: torch.Tensor, tool_mask: tuple[float, ...] = ()) -> torch.Tensor:
+    """Each image (N, 3, S, S) minus its own mean, over its own std (at least ``MIN_IMAGE_STD``): both over
+    all three channels and the pixels outside ``tool_mask``. A gain or an offset on an image leaves it
+    unchanged (up to clipping and 8-bit rounding)."""
+    flat = resized.flatten(1) if not tool_mask else None
+    if flat is None:
+        keep = ~mask_pixels(tool_mask, int(resized.shape[-1])).to(resized.device)
+        flat = resized[:, :, keep].flatten(1)  # (N, 3 * unmasked pixels), a copy
+    mean = flat.mean(dim=1, keepdim=True)
+    std = (flat - mean).square_().mean(dim=1).sqrt_()  # two passes: 10x faster than torch.std_mean here
+    shape = (-1, 1, 1, 1)
+    return resized.sub_(mean.view(shape)).div_(std.clamp_min_(MIN_IMAGE_STD).view(shape))
+
+
 def normalise_inplace(resized: torch.Tensor, norm: Normalisation) -> torch.Tensor:
+    """Resized [0, 1] images -> the network input, in place: every path to the network goes through here."""
+    if norm.input_norm == "per_image":
+        standardise_per_image_inplace(resized, norm.tool_mask)
     mean = torch.tensor(norm.image_mean, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
     std = torch.tensor(norm.image_std, dtype=resized.dtype, device=resized.device).view(1, 3, 1, 1)
     resized.sub_(mean).div_(std)
@@ -173,14 +240,17 @@ def translation_from_output(t_norm: np.ndarray, norm: Normalisation) -> np.ndarr
 
 
 __all__ = [
+    "INPUT_NORMS",
     "STORAGE_SIZE",
     "Normalisation",
     "compute_normalisation",
     "frame_to_input",
     "images_to_input",
     "mask_pixels",
+    "normalise_inplace",
     "outputs_to_pose",
     "resize_images",
+    "standardise_per_image_inplace",
     "translation_from_output",
     "translation_to_target",
 ]

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from app.errors import ConfigError
-from app.learn.augment import augment_batch
+from app.learn.augment import Augmentation
 from app.learn.averaging import WeightAverage
 from app.learn.loss import pose_loss
 from app.learn.model import build_model, init_output_bias, parse_arch
@@ -124,8 +124,9 @@ def train_model(
     with deterministic_torch(threads):
         torch.manual_seed(cfg.seed)
         prep = prepare(
-            data, spec.input_size_px, spec.rotation, cfg.val_fraction, cfg.seed, device, cfg.tool_mask
-        )
+            data, spec.input_size_px, spec.rotation, cfg.val_fraction, cfg.seed, device, cfg.tool_mask,
+            cfg.input_norm,
+        )  # fmt: skip
         net = build_model(spec).to(device)
         init_output_bias(net, prep.train_rot.mean(dim=0))
         optimizer = torch.optim.Adam(net.parameters(), lr=cfg.lr)
@@ -182,6 +183,7 @@ def _run_epochs(
 def _train_epoch(run: Run, epoch: int, stop_requested: Callable[[], bool] | None) -> float | None:
     """One pass over the training split; mean normalised loss, or None when a stop was requested."""
     cfg, prep, net = run.cfg, run.prep, run.net
+    augment = Augmentation.from_config(cfg)  # training only: validation, evaluation, inference never
     epoch_seed = cfg.seed * 1_000_003 + epoch
     generator = torch.Generator().manual_seed(epoch_seed)
     torch.manual_seed(epoch_seed + 1)  # dropout draws
@@ -194,9 +196,7 @@ def _train_epoch(run: Run, epoch: int, stop_requested: Callable[[], bool] | None
         if stop_requested is not None and stop_requested():
             return None
         idx = order[start : start + cfg.batch_size]
-        images = augment_batch(
-            prep.train_images[idx], generator, cfg.augment_colour, cfg.augment_noise_std, cfg.augment_shift_px
-        )
+        images = augment(prep.train_images[idx], generator)
         images = normalise_inplace(images, prep.norm)  # the indexed batch is a copy: in place is safe
         t_pred, rot_pred = net(images)
         loss = pose_loss(

@@ -80,8 +80,12 @@ def prepare(
     seed: int,
     device: str,
     tool_mask: tuple[float, ...] = (),
+    input_norm: str = "dataset",
 ) -> PreparedData:
-    """Split ``data`` (app.dataset TrainingData), resize once, compute statistics on the train side."""
+    """Split ``data`` (app.dataset TrainingData), resize once, compute statistics on the train side.
+
+    The training images stay resized [0, 1]: each batch is augmented (``app.learn.augment``), then
+    normalised; the validation images are normalised here once, never augmented."""
     if len(data.images) == 0:
         raise DatasetError(f"no samples in {', '.join(data.source_dirs)}; collect data first")
     train_idx, val_idx = split_by_segment(data.segment, val_fraction, seed)
@@ -90,7 +94,7 @@ def prepare(
     height, width = data.images.shape[1:3]
     tr = torch.from_numpy(train_idx)
     va = torch.from_numpy(val_idx)
-    norm = compute_normalisation(resized[tr], data.t_xyz_m[train_idx], (width, height), tool_mask)
+    norm = compute_normalisation(resized[tr], data.t_xyz_m[train_idx], (width, height), tool_mask, input_norm)
 
     def targets(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         t = torch.from_numpy(translation_to_target(data.t_xyz_m[idx], norm)).float()
