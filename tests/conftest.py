@@ -18,9 +18,9 @@ SLOW_MODULES = frozenset(
         "test_c2f_controller", "test_c2f_twin", "test_cli_sim", "test_collect_families", "test_collect_kill",
         "test_collect_labels", "test_contract_arm", "test_dataset_crash", "test_demo", "test_doctor",
         "test_emulated_cell", "test_learn_calibration", "test_learn_train", "test_rg6_driver",
-        "test_rg6_emulator", "test_trials_cli", "test_tui_cell_teach", "test_tui_collect", "test_tui_forms",
-        "test_tui_keys", "test_tui_real", "test_tui_stop", "test_tui_train", "test_tui_trials",
-        "test_ur_driver", "test_ur_faults", "test_ur_rtde_client",
+        "test_rg6_emulator", "test_trials_cli", "test_tui_cell_teach", "test_tui_collect",
+        "test_tui_collect_vary", "test_tui_forms", "test_tui_keys", "test_tui_real", "test_tui_stop",
+        "test_tui_train", "test_tui_trials", "test_ur_driver", "test_ur_faults", "test_ur_rtde_client",
     }
 )  # fmt: skip
 

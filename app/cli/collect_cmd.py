@@ -2,9 +2,13 @@
 
     python -m app collect --profile sim --object cube --family cone [--samples N] [--seed S]
     python -m app collect --resume data/datasets/cube/cone/<run>       # continue a stopped run
+    python -m app collect --profile real --object cube --family cone --vary-every 25   # pause to vary
 
 A progress bar goes to stderr; with --json one summary object goes to stdout (ok, samples, dir,
 seconds, rate). Ctrl-C brakes the arm to rest and leaves the dataset resumable (exit code 130).
+``--vary-every N`` (``collect.vary_every_segments``) pauses every N segments with the arm at rest and asks
+on stderr for the lighting or the clutter to be changed: Enter goes on, ``q`` + Enter (or end of input)
+stops, resumable (exit code 130). It needs a terminal on stdin; a resume keeps the run's setting.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import queue
 import signal
 import sys
 import threading
@@ -21,15 +26,18 @@ from pathlib import Path
 
 from app.cli.output import add_common, emit
 from app.config import load_profile
-from app.control.collection import FAMILIES, CollectProgress
+from app.control.collection import FAMILIES, CollectProgress, VaryPrompt
 from app.errors import ConfigError
-from app.workflows.collect import collect_dataset, resume_settings
+from app.workflows.collect import collect_dataset, resume_settings, with_vary_every
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 from app.workflows.paths import Paths
 
 log = logging.getLogger(__name__)
 
 EXIT_INTERRUPTED = 130
+VARY_REASON = "collect --vary-every"
+STOP_ANSWERS = ("q", "quit", "s", "stop")
+ANSWER_POLL_S = 0.1
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,6 +60,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--seed", type=int, default=None, help="trajectory seed (default 0; fixed on resume)")
     parser.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    parser.add_argument(
+        "--vary-every", type=int, default=None, metavar="N",
+        help="pause every N segments for the operator to vary the scene (lighting, clutter), Enter to go "
+        "on; needs a terminal; 0 = never (default: the profile's collect.vary_every_segments; on resume "
+        "the run's)",
+    )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.set_defaults(func=run)
 
@@ -83,6 +97,115 @@ class ProgressBar:
         if self.tty:
             self.stream.write("\n")
             self.stream.flush()
+
+
+class TerminalPrompt:
+    """The CLI's ``on_vary``: the request on stderr, then Enter (go on) or ``q`` + Enter / end of input
+    (stop) on stdin. A helper thread reads stdin, so a Ctrl-C (the stop event) ends the wait as well;
+    lines typed while the arm was moving are dropped, so no stray Enter answers a pause ahead."""
+
+    def __init__(self, stop: threading.Event, stdin=None, stream=None) -> None:
+        self.stop = stop
+        self.stdin = sys.stdin if stdin is None else stdin
+        self.stream = sys.stderr if stream is None else stream
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self._reader: threading.Thread | None = None
+
+    def __call__(self, prompt: VaryPrompt) -> bool:
+        self._drop_typed_ahead()
+        self._write(
+            f"\n{prompt.text}\nThe arm is at rest. Step out of the workspace, then press Enter to go on, "
+            "or type q and Enter to stop (the dataset stays resumable): "
+        )
+        while True:
+            line = self._next_line()
+            if line is None:
+                self._write("\n")
+                return False
+            answer = line.strip().lower()
+            if answer == "":
+                return True
+            if answer in STOP_ANSWERS:
+                return False
+            self._write(f"{answer!r}: press Enter to go on, or type q and Enter to stop: ")
+
+    def _write(self, text: str) -> None:
+        self.stream.write(text)
+        self.stream.flush()
+
+    def _next_line(self) -> str | None:
+        """The next line typed; None at the end of input or once the stop event is set."""
+        if self._reader is None:
+            self._reader = threading.Thread(target=self._read, name="vary-prompt-stdin", daemon=True)
+            self._reader.start()
+        while not self.stop.is_set():
+            try:
+                return self._lines.get(timeout=ANSWER_POLL_S)
+            except queue.Empty:
+                continue
+        return None
+
+    def _drop_typed_ahead(self) -> None:
+        while True:
+            try:
+                if self._lines.get_nowait() is None:  # end of input stays the answer
+                    self._lines.put(None)
+                    return
+            except queue.Empty:
+                return
+
+    def _read(self) -> None:
+        try:
+            for line in iter(self.stdin.readline, ""):
+                self._lines.put(line)
+        except (OSError, ValueError) as exc:  # stdin closed under us: as the end of input
+            log.warning("reading the answer from stdin failed: %s", exc)
+        self._lines.put(None)
+
+
+def vary_profile(args: argparse.Namespace, profile, resumed_every: int | None):
+    """The profile with ``--vary-every`` on top (on resume: the run's value unless the flag says the
+    same); refused when it needs an operator and stdin is not a terminal."""
+    every = args.vary_every
+    if every is not None and every < 0:
+        raise ConfigError(
+            f"--vary-every {every} must be 0 (never pause) or a number of segments between pauses"
+        )
+    if args.resume:
+        run_every = profile.collect.vary_every_segments if resumed_every is None else resumed_every
+        if every is not None and every != run_every:
+            raise ConfigError(
+                f"--vary-every {every} differs from the run's {run_every} (its profile would differ, and a "
+                "run resumes only with the settings it was collected with): omit --vary-every on resume"
+            )
+        every = resumed_every
+    if every is not None:
+        profile = with_vary_every(profile, every, VARY_REASON)
+    pause = profile.collect.vary_every_segments
+    if pause > 0 and not _stdin_is_terminal():
+        source = (
+            f"--vary-every {pause}"
+            if args.vary_every is not None
+            else f"collect.vary_every_segments = {pause}"
+        )
+        fix = (
+            "resume it from a terminal (the run was collected with these pauses and keeps them)"
+            if args.resume
+            else "run it from a terminal, or pass --vary-every 0 (on the twin, [randomize] per = "
+            '"segment" varies the scene without an operator)'
+        )
+        raise ConfigError(
+            f"{source} pauses the collection every {pause} segments for an operator to vary the "
+            f"scene and press Enter, but stdin is not a terminal: {fix}"
+        )
+    return profile
+
+
+def _stdin_is_terminal() -> bool:
+    try:
+        return sys.stdin is not None and sys.stdin.isatty()
+    except (AttributeError, ValueError):  # no stdin, or a closed one
+        return False
 
 
 @contextlib.contextmanager
@@ -121,14 +244,17 @@ def run(args: argparse.Namespace) -> int:
         profile_arg, object_name, family = args.profile or "sim", args.object, args.family
     if args.samples is not None and args.samples < 1:
         raise ConfigError(f"--samples {args.samples} must be at least 1")
+    profile = vary_profile(args, load_profile(profile_arg), resumed.vary_every if args.resume else None)
     stop = threading.Event()
     bar = ProgressBar()
+    on_vary = TerminalPrompt(stop) if profile.collect.vary_every_segments > 0 else None
     try:
         with sigint_sets(stop):
             outcome = collect_dataset(
-                load_profile(profile_arg), Paths(data_root=Path(args.data_root)), object_name, family,
+                profile, Paths(data_root=Path(args.data_root)), object_name, family,
                 samples=args.samples, seed=0 if args.seed is None else args.seed, out=args.out,
                 resume_dir=args.resume, cancel=stop, progress=bar, profile_arg=profile_arg,
+                on_vary=on_vary,
             )  # fmt: skip
     finally:
         bar.done()

@@ -11,12 +11,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from app.control.collection import VaryCallback
 from app.control.p0 import P0
 from app.dataset import CheckReport, check_dataset
 from app.dataset.format import read_meta
 from app.errors import AppError
 from app.workflows.cells import require_shown_object
-from app.workflows.collect import CollectOutcome, collect_dataset
+from app.workflows.collect import CollectOutcome, collect_dataset, resume_settings, with_vary_every
 from app.workflows.evaluate import store_table
 from app.workflows.p0_store import p0_path, read_p0_file
 from app.workflows.teach import teach
@@ -140,10 +141,19 @@ def _count_lines(path: Path) -> int:
 
 def run_collection(
     session: Session, object_name: str, family: str, samples: int | None, seed: int = 0,
-    resume_dir: str | os.PathLike | None = None,
+    resume_dir: str | os.PathLike | None = None, on_vary: VaryCallback | None = None,
 ) -> CollectOutcome:  # fmt: skip
-    """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable."""
+    """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable.
+
+    With ``collect.vary_every_segments`` > 0 the run pauses between passes and calls ``on_vary`` (the
+    Collect pane's dialog) in this worker thread; a resumed run keeps the pauses it was collected with.
+    """
     session.require_motion("collection")
+    profile = session.profile
+    if resume_dir is not None:
+        every = resume_settings(resume_dir).vary_every
+        if every is not None:  # the run was collected with `collect --vary-every`: the same profile
+            profile = with_vary_every(profile, every, "the resumed run's collect --vary-every")
     with session.jobs.run("collect", motion=True) as job:
         job.progress = None
 
@@ -155,9 +165,9 @@ def run_collection(
             job.progress = p  # latest value only
 
         job.result = collect_dataset(
-            session.profile, session.paths, object_name, family, samples=samples, seed=seed,
+            profile, session.paths, object_name, family, samples=samples, seed=seed,
             resume_dir=resume_dir, cell=session.cell, cancel=session.stop_event, progress=progress,
-            profile_arg=session.profile.name, on_writer=started,
+            profile_arg=session.profile.name, on_writer=started, on_vary=on_vary,
         )  # fmt: skip
         return job.result
 

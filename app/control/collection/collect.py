@@ -10,13 +10,22 @@ the arm to rest and returns (the dataset stays valid and resumable). Called by t
 
 Resuming: the writer's last complete sample names its segment and pose; the run replans the same
 family (same seed), moves back to that pose and continues that segment to its end, then goes on.
+
+Varying the scene (``collect.vary_every_segments = N`` > 0, for the real cell, where the scene cannot be
+drawn per segment as on the twin): the run is cut into *passes* of N segments (pass k holds the segment
+ids (k-1)N .. kN-1, so a resumed run keeps the same passes). Before each pass but the run's first, the
+arm is brought to rest (the move finished, the stream stopped), every sample so far is written and synced,
+and ``on_vary(VaryPrompt)`` blocks until the operator has changed the lighting or the clutter: True goes
+on (the next move starts from the measured pose), False stops the run there, resumable as after a stop.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +47,7 @@ from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
 from app.control.scenes import scene_index
 from app.dataset.reader import open_dataset
+from app.errors import ConfigError
 from app.geometry import pose_to_matrix, rotation_angle_between
 from app.hw.contracts import Cell
 
@@ -49,8 +59,13 @@ RESUME_MIN_REMAINING_M = 1e-3  # a resumed segment with less left than this is s
 RESUME_MIN_REMAINING_RAD = 0.01
 PROGRESS_INTERVAL_S = 0.1
 STEP_MARGIN = 0.9  # speeds stay this far under the safety filter's per-cycle step limits
+AT_REST_MPS = 1e-3  # before a vary pause: the measured TCP speed is below this ...
+AT_REST_RADPS = 0.01
+AT_REST_TIMEOUT_S = 2.0  # ... or this much cell time has passed since the stop (then a warning)
 
 ProgressCallback = Callable[["CollectProgress"], None]
+VaryCallback = Callable[["VaryPrompt"], bool]
+VARY_WHAT = "change the lighting or move the clutter; keep the object and the camera where they are"
 
 
 @dataclass(frozen=True)
@@ -62,6 +77,34 @@ class CollectProgress:
     elapsed_s: float  # wall clock, this call
     rate_sps: float  # labelled samples per wall second, this call
     eta_s: float | None
+    paused: bool = False  # waiting for the operator to vary the scene (the arm at rest)
+
+
+@dataclass(frozen=True)
+class VaryPrompt:
+    """What ``on_vary`` is asked at a pause between two passes (the arm at rest, the samples on disk)."""
+
+    next_pass: int  # 1-based: the pass that starts when the operator goes on
+    passes: int | None  # the run's passes as estimated from the samples per segment so far
+    segment_id: int  # the first segment of that pass
+    samples: int  # in the dataset
+    target: int
+    every_segments: int
+
+    @property
+    def pass_text(self) -> str:
+        """``"pass 3 of about 7"`` (or ``"pass 3"`` before any estimate)."""
+        if self.passes is None:
+            return f"pass {self.next_pass}"
+        return f"pass {self.next_pass} of about {self.passes}"
+
+    @property
+    def text(self) -> str:
+        """The request without how to answer it (each front end adds its keys)."""
+        return (
+            f"Vary the scene before {self.pass_text} ({self.samples}/{self.target} samples so far, "
+            f"one pass every {self.every_segments} segments): {VARY_WHAT}."
+        )
 
 
 @dataclass(frozen=True)
@@ -78,6 +121,8 @@ class CollectResult:
     skipped_frames: int
     clamps: int  # setpoints the safety filter clamped
     cell_seconds: float  # cell-clock time the run took
+    pauses: int = 0  # vary-the-scene pauses the operator answered
+    paused_s: float = 0.0  # wall time spent in them (left out of ``seconds`` and the rates)
 
     def summary(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -123,6 +168,17 @@ def plan_run(
     yield from segments
 
 
+def check_vary(profile: Profile, on_vary: VaryCallback | None) -> None:
+    """Pauses to vary the scene need someone to answer them: refused (ConfigError) without a callback."""
+    every = profile.collect.vary_every_segments
+    if every > 0 and on_vary is None:
+        raise ConfigError(
+            f"collect.vary_every_segments = {every} pauses the collection for an operator to vary the "
+            "scene, but this caller has no one to ask: set it to 0 (or pass --vary-every 0 to "
+            "`python -m app collect`), or run the collection from a terminal (the CLI) or the TUI"
+        )
+
+
 def _near(pose_a: np.ndarray, pose_b: np.ndarray) -> bool:
     ta, tb = pose_to_matrix(pose_a), pose_to_matrix(pose_b)
     return (
@@ -134,7 +190,10 @@ def _near(pose_a: np.ndarray, pose_b: np.ndarray) -> bool:
 class _Run:
     """One call of :func:`collect`: the gate, the capture, the motions and the bookkeeping."""
 
-    def __init__(self, cell, profile, p0: P0, family: str, n: int, writer, progress_cb, stop_event) -> None:
+    def __init__(
+        self, cell, profile, p0: P0, family: str, n: int, writer, progress_cb, stop_event,
+        on_vary: VaryCallback | None = None,
+    ) -> None:  # fmt: skip
         self.cell, self.profile, self.p0, self.family = cell, profile, p0, family
         self.target, self.writer = int(n), writer
         self.cfg = family_config(profile.collect, family)
@@ -157,6 +216,11 @@ class _Run:
         self._last_progress_s = -1.0
         self.segment_id: int | None = None
         self.segments_run = 0
+        self.vary_every = int(c.vary_every_segments)
+        self.on_vary = on_vary
+        self.pauses = 0
+        self.paused_s = 0.0
+        self._paused = False
 
     def _limits(self, speed_mps: float, rot_speed_radps: float) -> MotionConfig:
         p = self.profile
@@ -178,6 +242,8 @@ class _Run:
         for seg in plan_run(self.family, self.cfg, p0_pose, seed, resume):
             if self.halt.is_set() or self.stop_event.is_set():
                 break
+            if self._pass_starts(seg.segment_id) and not self._vary(seg.segment_id):
+                break
             start_pose = offset_to_pose(p0_pose, seg.start)
             self._show_segment_scene(seed, seg.segment_id)
             if not _near(self.safe_arm.stream_start_pose(), start_pose):
@@ -193,6 +259,81 @@ class _Run:
             self.segments_run += 1
             self.sink.raise_if_failed()
             self.report(force=False)
+
+    # --- pauses to vary the scene --------------------------------------------------------------------
+
+    def _pass_starts(self, segment_id: int) -> bool:
+        """A new pass starts at ``segment_id`` after this call ran a segment (never before the first)."""
+        return self.vary_every > 0 and self.segments_run > 0 and segment_id % self.vary_every == 0
+
+    def _vary(self, segment_id: int) -> bool:
+        """Pause for the operator: the arm at rest, every sample on disk, then ask. False: stop here."""
+        on_vary = self.on_vary
+        if on_vary is None:  # refused up front (check_vary); without anyone to ask there is no pause
+            return True
+        self._stop_arm()  # the stream ends: nothing is sent while paused, the next move starts afresh
+        self._wait_at_rest()
+        self._flush_samples()
+        prompt = self.vary_prompt(segment_id)
+        log.info("pausing before %s (segment %d) to vary the scene", prompt.pass_text, segment_id)
+        self._paused = True
+        self.report(force=True)
+        started = time.monotonic()
+        try:
+            go_on = bool(on_vary(prompt))
+        finally:
+            self._paused = False
+            waited = time.monotonic() - started
+            self.paused_s += waited
+            self.meter.start_s += waited  # the rate and the ETA count collecting time only
+            self.pauses += 1
+        if self.stop_event.is_set():
+            log.info("stopped during the pause before %s", prompt.pass_text)
+            return False
+        if not go_on:
+            log.info("the operator stopped the collection before %s (resumable)", prompt.pass_text)
+            self.stop_event.set()  # as a stop key: the run ends stopped, resumable
+            return False
+        log.info("scene varied: going on with %s", prompt.pass_text)
+        self.report(force=True)
+        return True
+
+    def _wait_at_rest(self) -> None:
+        """Let the arm come to rest after the stream stopped (a settled move already is, within noise)."""
+        clock, period = self.cell.clock, self.safe_arm.period_s
+        deadline = clock.now() + AT_REST_TIMEOUT_S
+        while True:
+            speed = np.asarray(self.safe_arm.peek_state().tcp_speed_in_base, dtype=float)
+            moving_m, moving_rad = float(np.linalg.norm(speed[:3])), float(np.linalg.norm(speed[3:]))
+            if moving_m <= AT_REST_MPS and moving_rad <= AT_REST_RADPS:
+                return
+            if clock.now() >= deadline or self.stop_event.is_set():
+                log.warning(
+                    "the arm still moves at %.1f mm/s %.3f rad/s %.1f s after the stop; pausing anyway",
+                    moving_m * 1e3, moving_rad, AT_REST_TIMEOUT_S,
+                )  # fmt: skip
+                return
+            clock.sleep(period)
+
+    def _flush_samples(self) -> None:
+        """Every sample captured so far written and synced: the dataset on disk is the run so far."""
+        self.sink.close()  # drains the queue; re-raises a write error
+        self.writer.sync()
+        self.sink = SampleSink(self.writer)
+        self.capture.sink = self.sink
+
+    def vary_prompt(self, segment_id: int) -> VaryPrompt:
+        every = self.vary_every
+        samples = self.writer.count  # all written (the sink was drained)
+        next_pass = segment_id // every + 1
+        passes = None
+        if self.capture.labelled > 0 and self.segments_run > 0:
+            per_segment = self.capture.labelled / self.segments_run
+            segments_left = math.ceil(max(0, self.target - samples) / per_segment)
+            passes = max(next_pass, math.ceil((segment_id + segments_left) / every))
+        return VaryPrompt(next_pass, passes, segment_id, samples, self.target, every)
+
+    # --- scenes, shutdown, progress --------------------------------------------------------------------
 
     def _show_segment_scene(self, seed: int, segment_id: int) -> None:
         """With ``randomize.per = "segment"`` on the twin: each segment in its own scene, drawn before
@@ -248,6 +389,7 @@ class _Run:
             elapsed_s=self.meter.elapsed_s(),
             rate_sps=rate,
             eta_s=left / rate if rate > 0 else None,
+            paused=self._paused,
         )
 
     def finish(self, cell_start_s: float) -> CollectResult:
@@ -266,6 +408,8 @@ class _Run:
             skipped_frames=self.capture.skipped,
             clamps=self.safe_arm.clamp_count,
             cell_seconds=self.cell.clock.now() - cell_start_s,
+            pauses=self.pauses,
+            paused_s=self.paused_s,
         )
 
 
@@ -278,16 +422,23 @@ def collect(
     writer: Any,
     progress_cb: ProgressCallback | None = None,
     stop_event: threading.Event | None = None,
+    on_vary: VaryCallback | None = None,
 ) -> CollectResult:
     """Collect until ``writer`` holds ``n`` samples or ``stop_event`` is set; the caller closes the writer.
 
     ``progress_cb`` runs in the control loop (at most every 0.1 s): it must return at once.
 
+    ``on_vary`` (needed when ``collect.vary_every_segments`` > 0, else ConfigError before anything
+    moves) is called between passes with the arm at rest and the samples so far on disk, and may block
+    until the operator answers: True goes on, False stops the run (``stop_event`` is set, the result
+    says stopped, the dataset is resumable). It should also return once ``stop_event`` is set.
+
     The seed comes from the writer's meta (so a resumed run replans the same path). Raises the motion
     core's PlanningError/SafetyError/HardwareError after stopping the arm; every sample written before
     stays valid. The arm is left at rest.
     """
-    run = _Run(cell, profile, p0, family, n, writer, progress_cb, stop_event)
+    check_vary(profile, on_vary)
+    run = _Run(cell, profile, p0, family, n, writer, progress_cb, stop_event, on_vary)
     cell_start_s = cell.clock.now()
     resume = resume_point(writer)
     if resume is not None:
@@ -302,8 +453,9 @@ def collect(
     run.report(force=True)
     result = run.finish(cell_start_s)
     log.info(
-        "collected %d samples (%d in the dataset, target %d) in %.1f s, %.1f samples/s%s",
+        "collected %d samples (%d in the dataset, target %d) in %.1f s, %.1f samples/s%s%s",
         result.added, result.samples, result.target, result.seconds, result.rate_sps,
+        f", {result.pauses} pauses ({result.paused_s:.0f} s)" if result.pauses else "",
         " (stopped)" if result.stopped else "",
     )  # fmt: skip
     return result

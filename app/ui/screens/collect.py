@@ -1,5 +1,6 @@
 """Collect pane: family and size, start and stop, progress with rate and ETA, the live view and the
-path so far; resume an interrupted run and see ``dataset check`` results."""
+path so far; resume an interrupted run and see ``dataset check`` results. With
+``collect.vary_every_segments`` > 0 the job pauses between passes in a "vary the scene" dialog."""
 
 from __future__ import annotations
 
@@ -10,10 +11,12 @@ from textual.app import ComposeResult
 from textual.containers import Horizontal
 from textual.widgets import Button, Input, Label, ProgressBar, Select, Static
 
+from app.control.collection import VaryPrompt
 from app.control.collection.trajectories import FAMILIES, family_config
 from app.ui import forms, workflows
 from app.ui.messages import JobEnded
 from app.ui.screens.base import Pane
+from app.ui.screens.vary import ask_vary
 from app.ui.widgets.camera_view import CameraView
 from app.ui.widgets.fields import Field
 from app.ui.widgets.plots import PathPlot
@@ -101,7 +104,7 @@ class CollectPane(Pane):
         name = self.operator.selected_object
         self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, name, family, samples, seed, None,
-            motion=True, describe=f"collect {family} around the P0 of {name}",
+            on_vary=self.ask_vary, motion=True, describe=f"collect {family} around the P0 of {name}",
         )  # fmt: skip
 
     def resume(self) -> None:
@@ -111,7 +114,7 @@ class CollectPane(Pane):
             return
         self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, "", "", None, 0, str(run),
-            motion=True, describe=f"resume the collection in {run}",
+            on_vary=self.ask_vary, motion=True, describe=f"resume the collection in {run}",
         )  # fmt: skip
 
     def check(self) -> None:
@@ -122,6 +125,10 @@ class CollectPane(Pane):
         self.operator.start_job(
             self, "check", workflows.check_dataset_job, self.session, str(run), motion=False
         )
+
+    def ask_vary(self, prompt: VaryPrompt) -> bool:
+        """A pause between passes (called from the collect worker): the dialog's answer, False on STOP."""
+        return ask_vary(self.app, prompt, self.session.stop_event)
 
     # --- display ------------------------------------------------------------------------------------
 
@@ -192,6 +199,8 @@ class CollectPane(Pane):
 def progress_text(p: Any, job: Any) -> Text:
     """The progress line: rate and ETA while running; how it ended once it has (no stale ETA)."""
     head = f"{p.samples}/{p.target} samples  "
+    if job.running and getattr(p, "paused", False):  # a CollectProgress, or a stand-in without it
+        return Text.assemble(head, ("PAUSED", "bold yellow"), ": vary the scene, then continue in the dialog")
     if job.running:
         eta = "--" if p.eta_s is None else f"{p.eta_s:.0f} s"
         return Text(f"{head}{p.rate_sps:.1f}/s  ETA {eta}  segment {p.segment_id}")
