@@ -78,3 +78,28 @@ def test_the_planar_region_covers_the_coarse_residual_and_rotation_the_yaw_range
     assert region.changes["yaw_range_deg"] >= 45.0
     plain = derive_region(profile, "planar", p0_for(profile), CUBE)
     assert plain.changes == {} and "--residuals-from" in plain.why
+
+
+def test_collect_says_the_region_it_derived_and_a_resume_keeps_it(tmp_path):
+    import json
+
+    from c2f_fixtures import cli
+
+    from app.dataset import open_dataset
+    from app.workflows.dataset_runs import read_run_meta
+
+    data = tmp_path / "data"
+    code, out = cli(["teach", "--object", "cube", "--from-object", "--data-root", str(data)])
+    assert code == 0, out
+    run = tmp_path / "run"
+    code, out = cli(["collect", "--object", "cube", "--family", "cone", "--samples", "20", "--derive-region",
+                     "--data-root", str(data), "--out", str(run), "--json"])  # fmt: skip
+    assert code == 0, out
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["region"].startswith("cone:") and "start grid" in summary["region"]
+    meta = read_run_meta(run)
+    derived = {o["key"]: o["value"] for o in meta["profile_overrides"] if o["reason"].startswith("derived")}
+    assert derived["collect.cone.side_m"] > 0.3  # the paper's view region, not the profile's 5 cm
+    code, out = cli(["collect", "--resume", str(run), "--samples", "40", "--data-root", str(data), "--json"])
+    assert code == 0, out  # the same profile hash: the derived region came back from the run's meta
+    assert len(open_dataset(run).rows) == 40

@@ -66,6 +66,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "on; needs a terminal; 0 = never (default: the profile's collect.vary_every_segments; on resume "
         "the run's)",
     )  # fmt: skip
+    parser.add_argument(
+        "--derive-region", action=argparse.BooleanOptionalAction, default=None,
+        help="size the family's region from the profile's trial condition (placement, start height, yaw "
+        "range) instead of [collect.*]; says what it derived and why (default collect.derive_region)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--residuals-from", default=None, metavar="LOG",
+        help="with --derive-region, planar families: a trial log whose coarse-stage errors (their p99) "
+        "size the square",
+    )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.set_defaults(func=run)
 
@@ -254,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
                 profile, Paths(data_root=Path(args.data_root)), object_name, family,
                 samples=args.samples, seed=0 if args.seed is None else args.seed, out=args.out,
                 resume_dir=args.resume, cancel=stop, progress=bar, profile_arg=profile_arg,
-                on_vary=on_vary,
+                on_vary=on_vary, derive=args.derive_region, residual_log=args.residuals_from,
             )  # fmt: skip
     finally:
         bar.done()
@@ -267,9 +277,11 @@ def run(args: argparse.Namespace) -> int:
         "rate": round(result.rate_sps, 2),
         **{k: v for k, v in result.summary().items() if k not in ("samples", "seconds", "rate_sps")},
     }
+    if outcome.region is not None:
+        summary["region"] = outcome.region
     if not result.complete:
         summary["resume"] = f"python -m app collect --resume {folder}"
-    human = (
+    human = ("" if outcome.region is None else f"region: {outcome.region}\n") + (
         f"{result.samples}/{n} samples in {folder} ({result.added} new in {result.seconds:.1f} s, "
         f"{result.rate_sps:.1f}/s)" + ("" if result.complete else f"; continue with: {summary['resume']}")
     )

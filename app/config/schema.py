@@ -314,6 +314,9 @@ class CollectConfig:
     twin_control_period_s: float = num(
         0.02, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s, 500 Hz)"
     )
+    derive_region: bool = flag(
+        False, "size the family's region from the trial condition (app/workflows/regions.py), not [collect.*]"
+    )
     vary_every_segments: int = num(
         0, 0, 100_000, "real cell: pause every N segments (arm at rest) for the operator to vary the "
         "scene (lighting, clutter), then go on; 0 = never (the CLI's --vary-every overrides it)",

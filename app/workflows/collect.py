@@ -8,11 +8,15 @@ asks ``on_vary`` (the CLI's terminal prompt, the TUI's dialog) to have the scene
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from app.cell_factory import profile_for_object
 from app.config.schema import Profile
@@ -36,6 +40,9 @@ from app.workflows.dataset_runs import (
 )
 from app.workflows.p0_store import load_p0
 from app.workflows.paths import Paths
+from app.workflows.regions import derive_region
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,7 @@ class CollectOutcome:
     target: int  # the samples the run asks for
     object_name: str
     family: str
+    region: str | None = None  # what the region derivation decided and why (None: the profile's region)
 
 
 @dataclass(frozen=True)
@@ -78,12 +86,44 @@ def resume_settings(run_dir: str | os.PathLike) -> ResumeSettings:
     )  # fmt: skip
 
 
+DERIVED = "derived region"
+
+
+def object_size_m(profile: Profile, object_name: str) -> np.ndarray:
+    """The object's extents for the region: the twin's object, or on the real cell a cube of
+    ``trials.object_width_mm`` (the operator's measure)."""
+    if profile.kind == "sim":
+        from app.sim.scene_objects import object_spec
+
+        return np.asarray(object_spec(object_name).size_m, dtype=float)
+    width = profile.trials.object_width_mm / 1e3
+    if width <= 0:
+        raise ConfigError(
+            "a region derived from the trial condition needs the object's size: set trials.object_width_mm "
+            "(mm across the fingers), or keep the profile's region (collect.derive_region = false)"
+        )
+    return np.full(3, width)
+
+
+def with_recorded_region(profile: Profile, run_dir: Path) -> Profile:
+    """The profile with the region a run derived when it started (recorded in its meta), so the resume
+    continues the same paths."""
+    meta = read_run_meta(run_dir)
+    changes: dict[str, dict[str, Any]] = {}
+    for o in meta.get("profile_overrides") or ():
+        if str(o.get("reason", "")).startswith(DERIVED):
+            section, _, key = str(o["key"]).rpartition(".")
+            changes.setdefault(section, {})[key] = o["value"]
+    return profile.with_overrides(changes, reason=f"{DERIVED}: as the run derived it") if changes else profile
+
+
 def collect_dataset(
     profile: Profile, paths: Paths, object_name: str, family: str, *, samples: int | None = None,
     seed: int = 0, out: str | os.PathLike | None = None, resume_dir: str | os.PathLike | None = None,
     cell: Cell | None = None, cancel: threading.Event | None = None,
     progress: Callable[[CollectProgress], None] | None = None, profile_arg: str = "sim",
     on_writer: Callable[[Path], None] | None = None, on_vary: VaryCallback | None = None,
+    derive: bool | None = None, residual_log: str | os.PathLike | None = None,
 ) -> CollectOutcome:  # fmt: skip
     """Collect ``samples`` (default: the family's) around the P0 of ``object_name``.
 
@@ -92,6 +132,9 @@ def collect_dataset(
     run, on the collection's own clock period and render size. ``on_writer`` hears the run folder as
     soon as it exists (before the first sample). ``on_vary``: asked between passes when the profile's
     ``collect.vary_every_segments`` is above 0 (without it such a profile is refused before anything opens).
+    ``derive`` (default ``collect.derive_region``): size the family's region from the trial condition
+    (``app.workflows.regions``; ``residual_log``: a trial log whose coarse errors size the planar
+    families); the outcome's ``region`` says what was derived and why. A resumed run keeps its region.
     """
     if resume_dir is not None:
         resumed = resume_settings(resume_dir)
@@ -110,6 +153,22 @@ def collect_dataset(
     p0 = load_p0(
         paths.data_root, object_name, profile_arg=profile_arg
     )  # a missing P0 fails before the cell opens
+    region = None
+    if resume_dir is not None:
+        profile = with_recorded_region(profile, Path(resume_dir))
+    elif profile.collect.derive_region if derive is None else derive:
+        region = derive_region(
+            profile,
+            family,
+            p0,
+            object_size_m(profile, object_name),
+            None if residual_log is None else Path(residual_log),
+        )
+        log.info("collection region: %s", region.why)
+        if region.changes:
+            profile = profile.with_overrides(
+                {region.section: region.changes}, reason=f"{DERIVED}: {region.why}"
+            )
     if resume_dir is not None:
         writer = resume_writer(profile, p0, Path(resume_dir), family, n)
     else:
@@ -123,4 +182,6 @@ def collect_dataset(
             result = collect(c, profile, p0, family, n, writer, progress, stop, on_vary)
     finally:
         writer.close(end=writer.count >= n)
-    return CollectOutcome(result, Path(writer.dir), n, object_name, family)
+    return CollectOutcome(
+        result, Path(writer.dir), n, object_name, family, None if region is None else region.why
+    )
