@@ -101,15 +101,18 @@ def derive_region(
     changes: dict[str, Any] = {}
     if fam.is_cone:
         offsets = placement_offsets_m(profile, p0, object_size_m)
-        reach = float(np.max(np.hypot(offsets[:, 0], offsets[:, 1]))) + math.sqrt(2) * t.start_offset_m
+        # the grid is a square along the base axes, as the start offsets are (offset_to_pose): the
+        # placements' extent along them, widened by the start offset that moves the arm against them
+        reach = float(np.max(np.abs(offsets))) + t.start_offset_m
         half = reach + MARGIN_M
         spacing = cfg.side_m / max(cfg.grid - 1, 1)
         grid = min(MAX_GRID, max(cfg.grid, math.ceil(2 * half / spacing) + 1))
         changes.update(side_m=round(2 * half, 4), grid=grid)
         changes["height_max_m"] = round(max(cfg.height_max_m, t.start_height_m + HEIGHT_MARGIN_M), 4)
         why = (
-            f"{family}: the object may stand up to {1e3 * reach:.0f} mm from its taught place, seen "
-            f"from the start pose ({t.placement} placement, start offset +-{1e3 * t.start_offset_m:.0f} mm), "
+            f"{family}: the object may stand up to {1e3 * reach:.0f} mm from its taught place along x or "
+            f"y, seen from the start pose ({t.placement} placement, start offset "
+            f"+-{1e3 * t.start_offset_m:.0f} mm), "
             f"and the trials start {1e3 * t.start_height_m:.0f} mm above P0: start grid {2e3 * half:.0f} mm "
             f"({grid} x {grid}), heights up to {1e3 * changes['height_max_m']:.0f} mm"
         )
