@@ -29,7 +29,7 @@ from app.sim.camera_effects import CameraEffects, StateHistory, scene_motion_px
 
 log = logging.getLogger(__name__)
 
-IDLE_AFTER_S = 1.0
+IDLE_AFTER_S = 0.2  # cell time without a read before the camera stops rendering (a collection transit)
 
 
 class _Offscreen:

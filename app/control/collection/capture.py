@@ -120,14 +120,14 @@ class FrameCapture:
         self.ring.push(state)
         if self.stop_event.is_set():
             self.halt.set()
+        if self._segment is None:
+            return  # between segments no frame is kept: reading one would keep the twin's camera rendering
         frame = self.camera.latest()
         if frame is not None and frame.seq != self._last_seq:
             self._last_seq = frame.seq
             if self._segment is not None and frame.timestamp_s >= self._window_start_s:
                 self._pending.append(frame)
                 self._last_frame_s = frame.timestamp_s
-        if self._segment is None:
-            return
         self._label_pending()
         if state.timestamp_s - self._last_frame_s > self.frame_timeout_s:
             raise HardwareError(
