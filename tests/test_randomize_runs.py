@@ -67,3 +67,42 @@ def test_each_segment_shows_its_own_scene_and_the_same_seed_the_same_scenes(prof
 def test_scene_indices_are_one_stream_per_seed():
     assert scene_index(0, 3) == 3 and scene_index(2, 3) == 2_000_003
     assert len({scene_index(s, i) for s in range(3) for i in range(1000)}) == 3000
+
+
+def test_a_stopped_randomised_collection_resumes_with_the_same_scenes(profile, tmp_path):
+    """Scene k of a segment follows from (randomize.seed, dataset seed, segment id) alone, so the segments
+    after a stop show the scenes an uninterrupted run shows (the frames' instants may differ slightly)."""
+    import threading
+
+    from app.workflows.dataset_runs import resume_writer
+
+    per_segment = profile.with_overrides({"randomize": {"per": "segment", "seed": 5}}, "test")
+    whole = segment_means(collect_planar(per_segment, tmp_path / "whole"))
+
+    cell = build_twin_cell(per_segment, image_size_px=render_size_px(per_segment))
+    pose = pregrasp_pose_above(cell.object_pose_in_base(), per_segment.teach.pregrasp_height_m)
+    p0 = make_p0("cube", pose, 0.12, 90.0)
+    folder = tmp_path / "stopped"
+    writer = open_writer(per_segment, p0, "planar", SAMPLES, 0, folder, folder.parent, "sim")
+    stop = threading.Event()
+    try:
+        collect(guard_cell(cell, per_segment, stop), per_segment, p0, "planar", SAMPLES, writer,
+                lambda p: stop.set() if p.samples >= SAMPLES // 3 else None, stop)  # fmt: skip
+    finally:
+        writer.close(end=False)
+        cell.close()
+    stopped_at = int(open_dataset(folder).labels["segment"].max())
+    cell = build_twin_cell(per_segment, image_size_px=render_size_px(per_segment))  # as after a restart
+    writer = resume_writer(per_segment, p0, folder, "planar", SAMPLES)
+    try:
+        collect(guard_cell(cell, per_segment), per_segment, p0, "planar", SAMPLES, writer)
+    finally:
+        writer.close(end=True)
+        cell.close()
+    resumed = segment_means(open_dataset(folder))
+    later = [s for s in resumed if s > stopped_at and s in whole]
+    assert later, (stopped_at, sorted(resumed))
+    for s in later:  # the same scene: the same colours, within what a slightly other instant changes
+        assert np.abs(resumed[s] - whole[s]).max() < 1.5, (s, resumed[s], whole[s])
+    spread = np.ptp(np.array([whole[s] for s in whole]), axis=0).max()
+    assert spread > 5.0  # while different scenes differ far more
