@@ -100,19 +100,6 @@ def draw_in_view(
     )
 
 
-def view_region_area_m2(
-    view: PinholeView, size_m: np.ndarray, yaw_rad: float, margin_m: float, step_m: float = 0.002
-) -> float:
-    """The area of the placement region (a grid count), for reports."""
-    lo, hi = view.footprint_box(0.0)
-    xs = np.arange(lo[0], hi[0], step_m)
-    ys = np.arange(lo[1], hi[1], step_m)
-    inside = sum(
-        view.sees_all(object_corners(np.array([x, y]), yaw_rad, size_m, margin_m)) for x in xs for y in ys
-    )
-    return inside * step_m * step_m
-
-
 def camera_in_flange(mount_offset_m: np.ndarray, tilt_deg: float) -> np.ndarray:
     """4x4 pose of the wrist camera in the flange frame, as the twin mounts it (``app/sim/mjcf_arm.py``):
     at ``mount_offset_m``, image x along flange x, looking along the tool axis turned by ``tilt_deg``
