@@ -1,8 +1,8 @@
 """Shared setup of the method benchmarks: the demo's profile, P0 on the twin, the machine line.
 
 The benchmarks use the models of a model store (default ``models/``, the shipped ones, trained by
-``python -m app demo --install-models``) and the profile they were trained under: ``sim`` with the
-recipe of ``profiles/demo-recipe.toml``. P0 is taught from the twin's object into a scratch data root:
+``python -m app demo --install-models``) and the profile they were trained under: the condition with
+the recipe of ``profiles/demo-recipe.toml`` (its collection's [randomize] replaced by the condition's). P0 is taught from the twin's object into a scratch data root:
 the same pose the demo taught (it depends on the profile only).
 """
 
@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.config import load_profile
-from app.workflows.demo import PRESETS, demo_profile
+from app.workflows.demo import PRESETS, demo_profile, trial_profile
 from app.workflows.paths import Paths
 from app.workflows.teach import ensure_p0
 
@@ -31,7 +31,9 @@ PAPER_SUCCESS = {  # Table (real robot), success rate %: object -> (no rotation,
 
 def bench_profile(object_name: str = "cube", profile_name: str = "sim", with_yaw: bool = False) -> Any:
     """The demo's profile (``with_yaw``: its rotation-family variant, ``demo --yaw``)."""
-    return demo_profile(load_profile(profile_name), PRESETS["default"], object_name, with_yaw=with_yaw)
+    condition = load_profile(profile_name)
+    demo = demo_profile(condition, PRESETS["default"], object_name, with_yaw=with_yaw)
+    return trial_profile(demo, condition)
 
 
 def twin_p0(profile: Any, object_name: str, data_root: Path | None = None) -> Any:

@@ -32,6 +32,8 @@ from app.workflows.teach import ensure_p0
 TWIN_FINGERS = (0.0, 0.68, 0.24, 1.0, 0.76, 0.68, 1.0, 1.0)
 OLD_DEMO_SETTINGS: dict[str, dict[str, Any]] = {
     "motion": {"period_s": 0.008},
+    "collect": {"derive_region": True, "camera_fps": 10.0},  # since #16
+    "randomize": {"per": "segment", "seed": 0, "mount_offset_mm": 2.0, "mount_tilt_deg": 1.0},
     "collect.planar": {"side_m": 0.05, "rows": 5, "speed_mps": 0.04},
     "collect.cone": {
         "side_m": 0.05,
@@ -48,6 +50,13 @@ OLD_DEMO_SETTINGS: dict[str, dict[str, Any]] = {
         "input_size_px": 32,
         "lr_patience_epochs": 3,
         "cpu_threads": 1,
+        "input_norm": "per_image",  # since #16
+        "augment_hue_deg": 8.0,
+        "augment_gamma": 0.2,
+        "augment_blur_sigma_px": 0.8,
+        "augment_noise_std": 0.01,
+        "augment_jpeg_quality": 70,
+        "augment_erase_p": 0.15,
     },
     "controller": {
         "coarse_speed_mps": 0.1,
@@ -193,7 +202,8 @@ def test_the_sim_profile_has_the_settings_the_shipped_models_were_made_with():
     """Plain ``trials`` / ``collect`` on the sim profile must match the demo that trained models/."""
     profile = load_profile("sim")
     recipe, yaw = profile_tables(RECIPE), profile_tables(YAW_RECIPE)
-    mirrored = {k: v for k, v in recipe.items() if k.split(".")[0] not in ("motion", "train", "family_train")}
+    skipped = ("motion", "train", "family_train", "randomize")  # randomize: the collection's scenes
+    mirrored = {k: v for k, v in recipe.items() if k.split(".")[0] not in skipped}
     mirrored |= {k: v for k, v in yaw.items() if k.startswith("collect.")}
     mirrored["train"] = {"tool_mask": tuple(yaw["train"]["tool_mask"])}  # the twin's fingers
     for dotted, values in mirrored.items():

@@ -150,7 +150,7 @@ def test_with_overrides_applies_validated_values_and_records_them():
     changes = {"scene": {"object": "prism"}, "collect.planar": {"samples": 300}}
     over = profile.with_overrides(changes, reason="a test's sizes")
     assert (over.scene.object, over.collect.planar.samples) == ("prism", 300)
-    assert (profile.scene.object, profile.collect.planar.samples) == ("cube", 1300)  # a new profile
+    assert (profile.scene.object, profile.collect.planar.samples) == ("cube", 2000)  # a new profile
     assert [(o.key, o.value, o.reason) for o in over.source_overrides] == [
         ("scene.object", "prism", "a test's sizes"),
         ("collect.planar.samples", 300, "a test's sizes"),
@@ -242,12 +242,14 @@ def test_the_workflows_change_profiles_through_with_overrides():
 
     sim = load_profile("sim")
     cases = {
-        "scene.object": profile_for_object(sim, "prism"),
-        "motion.period_s": collection_profile(sim),
-        "sim.clock": realtime_profile(sim),
+        ("scene.object",): profile_for_object(sim, "prism"),
+        ("camera.fps", "motion.period_s"): collection_profile(sim),  # collect.camera_fps, the fast clock
+        ("sim.clock",): realtime_profile(sim),
     }
-    for key, profile in cases.items():
-        assert [o.key for o in profile.source_overrides] == [key] and profile.source_hash != sim.source_hash
+    for keys, profile in cases.items():
+        assert tuple(o.key for o in profile.source_overrides) == keys
+        assert profile.source_hash != sim.source_hash
+    assert collection_profile(sim).camera.fps == sim.collect.camera_fps < sim.camera.fps
     assert (
         collection_profile(sim).source_hash == collection_profile(load_profile("sim")).source_hash
     )  # resumable

@@ -46,6 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--install-models", action="store_true", help="copy the trained models into --models-root"
     )
     parser.add_argument("--models-root", default="models", help="where --install-models puts them")
+    parser.set_defaults(profile="bench-paper")  # the paper's protocol in a cell's look: blind fails there
     parser.add_argument("--preset", default=None, help=argparse.SUPPRESS)  # "tiny": the test's size
     parser.add_argument("--trials", type=int, default=None, help=argparse.SUPPRESS)
     parser.set_defaults(func=run)
@@ -132,10 +133,13 @@ def run(args: argparse.Namespace) -> int:
     sizes = PRESETS[name]
     if args.trials is not None:
         sizes = dataclasses.replace(sizes, trials=max(1, args.trials))
-    profile = demo_profile(load_profile(args.profile), sizes, args.object, with_yaw=args.yaw)
+    condition = load_profile(args.profile)
+    profile = demo_profile(condition, sizes, args.object, with_yaw=args.yaw)
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"demo-{stamp}"
     stop = threading.Event()
     with sigint_sets(stop):
-        summary = run_demo(profile, out, sizes, _say, stop, args.models_root if args.install_models else None)
+        summary = run_demo(
+            profile, out, sizes, _say, stop, args.models_root if args.install_models else None, condition
+        )
     return emit(args, summary, _human(summary))

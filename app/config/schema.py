@@ -314,6 +314,11 @@ class CollectConfig:
     twin_control_period_s: float = num(
         0.02, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s, 500 Hz)"
     )
+    camera_fps: float = num(
+        0.0, 0.0, 120.0, "frames kept per second while collecting (0 = camera.fps): fewer per segment, "
+        "so more segments (scenes, start poses) for the same samples; the twin renders at this rate, a "
+        "real camera keeps its own and its frames are thinned to it",
+    )  # fmt: skip
     derive_region: bool = flag(
         False, "size the family's region from the trial condition (app/workflows/regions.py), not [collect.*]"
     )

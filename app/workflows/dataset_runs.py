@@ -48,10 +48,19 @@ def render_size_px(profile: Profile) -> tuple[int, int]:
 
 
 def collection_profile(profile: Profile) -> Any:
-    """The profile a collection runs under: on the twin's fast clock ``collect.twin_control_period_s``
-    (when set) replaces the control period, so the simulated arm needs fewer cycles per frame."""
+    """The profile a collection runs under. On the twin: ``collect.camera_fps`` (when set, and below the
+    camera's) is the camera's rate, so it renders no frame the capture would drop; on the fast clock
+    ``collect.twin_control_period_s`` (when set) replaces the control period, so the simulated arm needs
+    fewer cycles per frame. A real camera keeps its rate (the capture thins its frames)."""
+    if profile.kind != "sim":
+        return profile
+    fps = profile.collect.camera_fps
+    if 0 < fps < profile.camera.fps:
+        profile = profile.with_overrides(
+            {"camera": {"fps": fps}}, reason="collect.camera_fps: the twin camera's rate while collecting"
+        )
     period = profile.collect.twin_control_period_s
-    if profile.kind != "sim" or profile.sim.clock != "fast" or period <= 0:
+    if profile.sim.clock != "fast" or period <= 0:
         return profile
     return profile.with_overrides(
         {"motion": {"period_s": period}}, reason="collect.twin_control_period_s on the twin's fast clock"

@@ -69,7 +69,7 @@ class DemoSizes:
 
 PRESETS = {
     "default": DemoSizes(
-        "default", planar_samples=1300, cone_samples=2750, epochs=20, trials=50,
+        "default", planar_samples=2000, cone_samples=6000, epochs=20, trials=50,
         planar_rot_samples=4000, cone_rot_samples=5700, rot_epochs=60, rot_patience_epochs=10,
     ),
     "quick": DemoSizes(
@@ -132,6 +132,21 @@ def demo_profile(
     return profile_for_object(profile, object_name)
 
 
+def trial_profile(profile: Profile, condition: Profile) -> Profile:
+    """``profile`` (the demo's) with the trial condition's ``[randomize]``: the recipe's randomised scenes
+    are the collection's (a new one per segment, training seeds); trials show the condition's scenes
+    (bench-paper's one scene, bench-shifted's unseen seeds)."""
+    if profile.randomize == condition.randomize:
+        return profile
+    scenes = {
+        f.name: getattr(condition.randomize, f.name) for f in dataclasses.fields(condition.randomize)
+    }
+    return profile.with_overrides(
+        {"randomize": scenes},
+        reason=f"trials in the scenes of {condition.name!r} (the recipe's [randomize] is the collection's)",
+    )
+
+
 def _collect(profile: Profile, paths: Paths, family: str, n: int, out: Path, stop: threading.Event) -> dict:
     outcome = collect_dataset(profile, paths, profile.scene.object, family, samples=n, out=out, cancel=stop)
     result = outcome.result
@@ -179,8 +194,11 @@ def run_demo(
     progress: Progress | None = None,
     stop_event: threading.Event | None = None,
     install_models_root: Path | str | None = None,
+    condition: Profile | None = None,
 ) -> dict[str, Any]:
-    """Run the whole pipeline into ``out_dir``; returns the summary (every path it lists exists)."""
+    """Run the whole pipeline into ``out_dir``; returns the summary (every path it lists exists).
+    ``condition``: the profile the demo's was made from (:func:`demo_profile`); the trials show its
+    scenes (:func:`trial_profile`)."""
     say = progress or (lambda text: log.info("%s", text))
     stop = stop_event or threading.Event()
     out = Path(out_dir)
@@ -211,6 +229,7 @@ def run_demo(
         say(f"train {family}: up to {profile.train.epochs} epochs")
         ds = out / "datasets" / obj / family
         models[family] = step(f"train_{family}", partial(_train, profile, paths, family, ds, stop))
+    trial_cell = profile if condition is None else trial_profile(profile, condition)
     options = TrialOptions(
         n=sizes.trials, seed=profile.trials.seed, yaw_range_deg=profile.trials.yaw_range_deg
     )
@@ -224,7 +243,7 @@ def run_demo(
     trials = step(
         "trials",
         lambda: run_trials(
-            profile, paths, obj, options, log_path=log_path, cancel=stop, progress=on_trial, title=title
+            trial_cell, paths, obj, options, log_path=log_path, cancel=stop, progress=on_trial, title=title
         ),
     )
     say(f"blind baseline: {sizes.trials} trials at the taught P0, no camera (it should fail)")
@@ -232,7 +251,7 @@ def run_demo(
     blind = step(
         "blind",
         lambda: run_trials(
-            profile, paths, obj, blind_options, log_path=out / "trials" / "blind.jsonl", cancel=stop,
+            trial_cell, paths, obj, blind_options, log_path=out / "trials" / "blind.jsonl", cancel=stop,
             title=f"{title}: blind baseline",
         ),
     )  # fmt: skip

@@ -84,6 +84,7 @@ class FrameCapture:
         halt: threading.Event,
         stop_event: threading.Event,
         on_sample: Callable[[], None] | None = None,
+        keep_fps: float = 0.0,
     ) -> None:
         self.camera = camera
         self.p0 = np.asarray(p0_pose_in_base, dtype=float)
@@ -103,6 +104,10 @@ class FrameCapture:
         self._last_seq: int | None = None
         self._last_frame_s = 0.0
         self._pending: deque[Frame] = deque()
+        # collect.camera_fps: frames closer than this to the last kept one are dropped (a 30 fps camera
+        # thinned to 10 keeps every third; the 0.9 absorbs timestamp jitter)
+        self._keep_interval_s = 0.9 / keep_fps if keep_fps > 0 else 0.0
+        self._last_kept_s = -np.inf
 
     def start_segment(self, segment_id: int) -> None:
         """Frames captured from now on (cell clock) belong to ``segment_id``."""
@@ -125,9 +130,11 @@ class FrameCapture:
         frame = self.camera.latest()
         if frame is not None and frame.seq != self._last_seq:
             self._last_seq = frame.seq
-            if self._segment is not None and frame.timestamp_s >= self._window_start_s:
-                self._pending.append(frame)
+            if frame.timestamp_s >= self._window_start_s:
                 self._last_frame_s = frame.timestamp_s
+                if frame.timestamp_s - self._last_kept_s >= self._keep_interval_s:
+                    self._last_kept_s = frame.timestamp_s
+                    self._pending.append(frame)
         self._label_pending()
         if state.timestamp_s - self._last_frame_s > self.frame_timeout_s:
             raise HardwareError(

@@ -206,7 +206,7 @@ class _Run:
         c = profile.collect
         self.capture = FrameCapture(
             cell.camera, p0.pose, self.sink, c.state_buffer_cycles, c.frame_timeout_s,
-            c.max_state_gap_s, self.halt, self.stop_event, self._on_sample,
+            c.max_state_gap_s, self.halt, self.stop_event, self._on_sample, c.camera_fps,
         )  # fmt: skip
         self.capture.quota = self.target - self.start_count
         self.safe_arm = guarded_arm(cell)
