@@ -2,8 +2,9 @@
 
 The benchmarks use the models of a model store (default ``models/``, the shipped ones, trained by
 ``python -m app demo --install-models``) and the profile they were trained under: the condition with
-the recipe of ``profiles/demo-recipe.toml`` (its collection's [randomize] replaced by the condition's). P0 is taught from the twin's object into a scratch data root:
-the same pose the demo taught (it depends on the profile only).
+the recipe of ``profiles/demo-recipe.toml`` (its collection's [randomize] replaced by the condition's).
+P0 is taught from the twin's object into a scratch data root: the same pose the demo taught (it
+depends on the profile only).
 """
 
 from __future__ import annotations

@@ -138,9 +138,7 @@ def trial_profile(profile: Profile, condition: Profile) -> Profile:
     (bench-paper's one scene, bench-shifted's unseen seeds)."""
     if profile.randomize == condition.randomize:
         return profile
-    scenes = {
-        f.name: getattr(condition.randomize, f.name) for f in dataclasses.fields(condition.randomize)
-    }
+    scenes = {f.name: getattr(condition.randomize, f.name) for f in dataclasses.fields(condition.randomize)}
     return profile.with_overrides(
         {"randomize": scenes},
         reason=f"trials in the scenes of {condition.name!r} (the recipe's [randomize] is the collection's)",
