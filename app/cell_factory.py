@@ -162,6 +162,10 @@ def connect_device(profile: Profile, name: str) -> Any:
 
 
 def _connect_arm(profile: Profile) -> Any:
+    if profile.arm.servo_process:  # the 500 Hz loop in its own process, the driver inside it
+        from app.control.rt import ServoLink
+
+        return ServoLink(profile).start()
     from app.hw.ur5e import UR5eArm
 
     arm = UR5eArm(profile.arm, profile.motion)

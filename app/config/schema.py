@@ -28,6 +28,12 @@ class ArmConfig:
     servo_lookahead_s: float = num(0.1, 0.03, 0.2, "servoL lookahead_time (real cell)")
     servo_gain: float = num(300.0, 100.0, 2000.0, "servoL gain (real cell)")
     joint_speed_limit_radps: float = num(3.14, 0.01, 3.14)
+    servo_process: bool = flag(
+        False, "real cell: run the 500 Hz servo loop in its own process (app/control/rt), apart from vision"
+    )
+    servo_heartbeat_timeout_s: float = num(
+        0.5, 0.01, 5.0, "servo process: no setpoint for this long while the arm moves -> brake to rest"
+    )
 
 
 @dataclass(frozen=True)

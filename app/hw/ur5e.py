@@ -60,6 +60,10 @@ class UR5eArm:
         self._tcp_offset = [*arm_cfg.tcp_offset_m, 0.0, 0.0, 0.0]
         self._stop_decel = max(2.0 * motion_cfg.max_accel_mps2, 1.0)
         self.stale_after_cycles = int(stale_after_cycles)  # a state older than this many cycles: link lost
+        # ur_rtde's waitPeriod spins the CPU to the deadline; at real-time priority (the servo process)
+        # that spin would run into the kernel's real-time throttling, so there the cycle sleeps instead
+        self.pace_by_sleep = False
+        self._sleep_deadline = 0.0
         self._receive: Any = None
         self._control: Any = None
         self._reset_watch()
@@ -175,7 +179,11 @@ class UR5eArm:
 
     def wait_period(self) -> None:
         _, c = self._require()
-        if self._cycle_start is None:
+        if self.pace_by_sleep:
+            now = time.monotonic()
+            self._sleep_deadline = max(self._sleep_deadline + self.period_s, now)  # late: no catch-up burst
+            time.sleep(max(0.0, self._sleep_deadline - now))
+        elif self._cycle_start is None:
             time.sleep(self.period_s)
         else:
             c.waitPeriod(self._cycle_start)

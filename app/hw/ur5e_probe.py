@@ -33,7 +33,7 @@ RUNTIME_PLAYING = 2
 ROBOT_RUNNING = 7
 
 # safety_status_bits, most severe first: (bit mask, name reported in ArmState.safety_status)
-_SAFETY_BITS = (
+SAFETY_BITS = (
     ((1 << 5) | (1 << 6) | (1 << 7), "EMERGENCY_STOP"),
     (1 << 9, "FAULT"),
     (1 << 8, "VIOLATION"),
@@ -47,7 +47,7 @@ MOTION_SAFETY_STATES = ("NORMAL", "REDUCED")
 
 
 def safety_status_name(bits: int) -> str:
-    for mask, name in _SAFETY_BITS:
+    for mask, name in SAFETY_BITS:
         if bits & mask:
             return name
     return "UNKNOWN"

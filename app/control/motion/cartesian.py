@@ -26,7 +26,7 @@ from app.control.motion.core import (
     point_to_point,
     sample_cartesian,
 )
-from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopStats, LoopTimer
+from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopStats, LoopTimer, watchdog_periods_for
 from app.control.motion.safety import SafeArm
 from app.control.motion.stream import ServoStream, brake_to_rest
 from app.errors import HardwareError, PlanningError
@@ -122,7 +122,7 @@ class CartesianMotion:
                 f"{timeout_s:.2f} s: raise the timeout or the limits, or move a shorter distance"
             )
         budget_s = duration_s + self.settle_timeout_s if timeout_s is None else timeout_s
-        timer = LoopTimer(period, watchdog_periods=self.watchdog_periods)
+        timer = LoopTimer(period, watchdog_periods=watchdog_periods_for(self.safe_arm, self.watchdog_periods))
         done = functools.partial(self._result, goal, duration_s, timer, self.safe_arm.clamp_count)
         completed = False
         try:

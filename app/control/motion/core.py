@@ -147,6 +147,17 @@ class CartesianOtg:
         self._inp.target_acceleration = [0.0] * 6
         self.finished = False
 
+    def target_state(
+        self, coords: np.ndarray, velocity: np.ndarray, synchronization: Synchronization
+    ) -> None:
+        """Reach ``coords`` moving at ``velocity`` (a moving target followed cycle by cycle)."""
+        self._inp.control_interface = ControlInterface.Position
+        self._inp.synchronization = synchronization
+        self._inp.target_position = np.asarray(coords, dtype=float).tolist()
+        self._inp.target_velocity = np.asarray(velocity, dtype=float).tolist()
+        self._inp.target_acceleration = [0.0] * 6
+        self.finished = False
+
     def target_rest(self) -> None:
         """Brake: velocity and acceleration to zero within the limits, wherever that ends."""
         self._inp.control_interface = ControlInterface.Velocity

@@ -57,6 +57,10 @@ class StopLatch:
     def period_s(self) -> float:
         return float(self._arm.period_s)
 
+    @property
+    def tolerated_gap_s(self) -> float:
+        return float(getattr(self._arm, "tolerated_gap_s", 0.0))
+
     def read_state(self) -> ArmState:
         return self._arm.read_state()
 

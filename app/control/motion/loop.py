@@ -13,6 +13,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -123,3 +124,12 @@ class LoopTimer:
             f"periods ({self.watchdog_periods * self.period_s * 1e3:.1f} ms) after cycle {self.cycles}; "
             "the motion loop stops the arm. Check the CPU load and the connection to the arm, then retry"
         )
+
+
+def watchdog_periods_for(arm: Any, periods: float | None) -> float | None:
+    """The watchdog of a motion loop on ``arm``: ``periods``, or longer where the arm tolerates a late
+    cycle (``tolerated_gap_s``: the servo process keeps the arm on its last setpoint meanwhile)."""
+    gap_s = float(getattr(arm, "tolerated_gap_s", 0.0))
+    if periods is None or gap_s <= 0:
+        return periods
+    return max(periods, gap_s / float(arm.period_s))

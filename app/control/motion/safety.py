@@ -189,6 +189,12 @@ class SafeArm:
         return float(self._arm.period_s)
 
     @property
+    def tolerated_gap_s(self) -> float:
+        """How long one cycle of the motion loop may last without harm: 0 for an arm that needs a
+        setpoint every period; the servo process (``app.control.rt``) holds the last one meanwhile."""
+        return float(getattr(self._arm, "tolerated_gap_s", 0.0))
+
+    @property
     def streaming(self) -> bool:
         """True between the first command and the next :meth:`stop`."""
         return self._step_reference is not None

@@ -19,7 +19,7 @@ from ruckig import Synchronization
 
 from app.config.schema import MotionConfig
 from app.control.motion.core import CartesianOtg, box_limits
-from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopTimer
+from app.control.motion.loop import DEFAULT_WATCHDOG_PERIODS, LoopTimer, watchdog_periods_for
 from app.control.motion.safety import SafeArm
 from app.errors import PlanningError
 
@@ -60,7 +60,9 @@ class ServoStream:
     ) -> None:
         self.safe_arm = safe_arm
         self.cfg = motion_cfg
-        self.timer = LoopTimer(safe_arm.period_s, watchdog_periods=watchdog_periods)
+        self.timer = LoopTimer(
+            safe_arm.period_s, watchdog_periods=watchdog_periods_for(safe_arm, watchdog_periods)
+        )
         self._limits = box_limits(motion_cfg)
         self._otg: CartesianOtg | None = None
         self._target_pose: np.ndarray | None = None

@@ -1,0 +1,146 @@
+"""Shared memory between the servo process and its parent: two float64 blocks, each under a seqlock.
+
+One writer per block (the parent writes commands, the child writes states); a reader copies the block
+and retries while the writer was inside it (odd sequence number, or it changed during the copy). No
+lock is ever held across processes, so a killed parent can never block the child's cycle.
+"""
+
+from __future__ import annotations
+
+import time
+from multiprocessing import shared_memory
+
+import numpy as np
+
+from app.hw import ur5e_probe as probe
+from app.hw.contracts import ArmState
+
+# command block (parent -> child)
+C_SEQ, C_MODE, C_STOPS, C_HEARTBEAT, C_TARGET_SEQ = 0, 1, 2, 3, 4
+C_POSE, C_VEL = slice(5, 11), slice(11, 17)
+COMMAND_SIZE = 17
+# modes the parent asks for
+IDLE, STREAM, BRAKE = 0.0, 1.0, 2.0
+
+# state block (child -> parent)
+S_SEQ, S_CYCLE, S_TIME = 0, 1, 2
+S_POSE, S_JOINTS, S_SPEED = slice(3, 9), slice(9, 15), slice(15, 21)
+S_ROBOT_MODE, S_SAFETY, S_PROGRAM, S_CONNECTED = 21, 22, 23, 24
+S_FAULTS, S_STREAMING, S_STOPS_DONE, S_STOP_CYCLE = 25, 26, 27, 28
+S_LATE_1MS, S_LATE_5MS, S_MAX_LATE, S_REALTIME = 29, 30, 31, 32
+S_BRAKES, S_READY = 33, 34
+STATE_SIZE = 35
+FAULT_TEXT_BYTES = 1024
+
+# every name the drivers report (twin and UR), as codes; an unknown name crosses as "UNKNOWN"
+ROBOT_MODES = ("UNKNOWN", *probe.ROBOT_MODE_NAMES.values(), "RUNNING")
+SAFETY_STATUSES = ("UNKNOWN", *(name for _, name in probe.SAFETY_BITS))
+
+
+def code_of(name: str, names: tuple[str, ...]) -> float:
+    return float(names.index(name)) if name in names else 0.0
+
+
+def name_of(code: float, names: tuple[str, ...]) -> str:
+    i = int(code)
+    return names[i] if 0 <= i < len(names) else "UNKNOWN"
+
+
+Values = list[tuple[int | slice, "float | np.ndarray"]]
+
+
+class SeqBlock:
+    """A float64 block with a seqlock: ``write`` (one writer) and ``read`` (consistent copies)."""
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.a = array
+
+    def write(self, values: Values) -> None:
+        """``values``: (index or slice, value) pairs (a list: slices are no dict keys before 3.12)."""
+        a = self.a
+        a[0] += 1.0  # odd: a write is under way
+        for key, value in values:
+            a[key] = value
+        a[0] += 1.0
+
+    def try_read(self, attempts: int = 3) -> np.ndarray | None:
+        """A consistent copy, or None when the writer was inside the block each time (the servo loop
+        uses its previous copy then: it never waits for the parent, which may be preempted mid-write)."""
+        for _ in range(attempts):
+            before = self.a[0]
+            copy = self.a.copy()
+            if before % 2 == 0 and self.a[0] == before:
+                return copy
+        return None
+
+    def read(self, timeout_s: float = 0.05) -> np.ndarray:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            before = self.a[0]
+            copy = self.a.copy()
+            if before % 2 == 0 and self.a[0] == before:
+                return copy
+            if time.monotonic() > deadline:  # a writer died mid-write: the copy is the best there is
+                return copy
+
+
+class ServoMemory:
+    """The two blocks and the fault text in one ``SharedMemory`` segment."""
+
+    def __init__(self, name: str | None = None) -> None:
+        size = 8 * (COMMAND_SIZE + STATE_SIZE) + FAULT_TEXT_BYTES
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=size)
+        self.owner = name is None
+        buf = self.shm.buf
+        self.command = SeqBlock(np.ndarray((COMMAND_SIZE,), np.float64, buf, 0))
+        self.state = SeqBlock(np.ndarray((STATE_SIZE,), np.float64, buf, 8 * COMMAND_SIZE))
+        self._text = np.ndarray((FAULT_TEXT_BYTES,), np.uint8, buf, 8 * (COMMAND_SIZE + STATE_SIZE))
+        if self.owner:
+            self.command.a[:] = 0.0
+            self.state.a[:] = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def set_fault_text(self, text: str) -> None:
+        data = text.encode("utf-8", "replace")[: FAULT_TEXT_BYTES - 1]
+        self._text[:] = 0
+        self._text[: len(data)] = np.frombuffer(data, np.uint8)
+
+    def fault_text(self) -> str:
+        raw = bytes(self._text)
+        return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+
+    def close(self) -> None:
+        # the numpy views hold the buffer: drop them before closing the segment
+        del self.command, self.state, self._text
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()
+
+
+def state_values(state: ArmState) -> Values:
+    return [
+        (S_TIME, state.timestamp_s),
+        (S_POSE, state.tcp_pose_in_base),
+        (S_JOINTS, state.joints_rad),
+        (S_SPEED, state.tcp_speed_in_base),
+        (S_ROBOT_MODE, code_of(state.robot_mode, ROBOT_MODES)),
+        (S_SAFETY, code_of(state.safety_status, SAFETY_STATUSES)),
+        (S_PROGRAM, float(state.program_running)),
+        (S_CONNECTED, float(state.connected)),
+    ]
+
+
+def state_of(block: np.ndarray) -> ArmState:
+    return ArmState(
+        timestamp_s=float(block[S_TIME]),
+        tcp_pose_in_base=block[S_POSE],
+        joints_rad=block[S_JOINTS],
+        tcp_speed_in_base=block[S_SPEED],
+        robot_mode=name_of(block[S_ROBOT_MODE], ROBOT_MODES),
+        safety_status=name_of(block[S_SAFETY], SAFETY_STATUSES),
+        program_running=bool(block[S_PROGRAM]),
+        connected=bool(block[S_CONNECTED]),
+    )
