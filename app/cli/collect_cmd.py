@@ -9,6 +9,8 @@ seconds, rate). Ctrl-C brakes the arm to rest and leaves the dataset resumable (
 ``--vary-every N`` (``collect.vary_every_segments``) pauses every N segments with the arm at rest and asks
 on stderr for the lighting or the clutter to be changed: Enter goes on, ``q`` + Enter (or end of input)
 stops, resumable (exit code 130). It needs a terminal on stdin; a resume keeps the run's setting.
+``--twin`` dry-runs a real profile's collection on the twin (use a small --samples): see dry_run.json and
+dry_run_paths.png under DATA_ROOT/dry_runs/.
 """
 
 from __future__ import annotations
@@ -24,11 +26,12 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from app.cli.output import add_common, emit
+from app.cli.output import add_common, add_twin_flag, emit
 from app.config import load_profile
 from app.control.collection import FAMILIES, CollectProgress, VaryPrompt
 from app.errors import ConfigError
 from app.workflows.collect import collect_dataset, resume_settings, with_vary_every
+from app.workflows.dry_run_jobs import dry_run_collect
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 from app.workflows.paths import Paths
 
@@ -77,6 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "size the square",
     )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
+    add_twin_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -238,7 +242,29 @@ def sigint_sets(event: threading.Event) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+def run_twin(args: argparse.Namespace) -> int:
+    """``--twin``: the collection's dry run on the twin of the profile (a new run: no resume)."""
+    if args.resume or not (args.object and args.family):
+        raise ConfigError("collect --twin needs --object and --family (a dry run never resumes a run)")
+    if args.samples is not None and args.samples < 1:
+        raise ConfigError(f"--samples {args.samples} must be at least 1")
+    stop = threading.Event()
+    bar = ProgressBar()
+    try:
+        with sigint_sets(stop):
+            dry = dry_run_collect(
+                load_profile(args.profile or "sim"), Paths(data_root=Path(args.data_root)), args.object,
+                args.family, samples=args.samples, seed=0 if args.seed is None else args.seed, cancel=stop,
+                progress=bar, derive=args.derive_region, residual_log=args.residuals_from,
+            )  # fmt: skip
+    finally:
+        bar.done()
+    return emit(args, dry.report, dry.text)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.twin:
+        return run_twin(args)
     if args.resume:
         resumed = resume_settings(args.resume)
         if args.seed is not None and args.seed != resumed.seed:

@@ -16,6 +16,15 @@ def add_common(parser: argparse.ArgumentParser, profile: bool = True) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout (last line)")
 
 
+def add_twin_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--twin", action="store_true",
+        help="dry run: the same job on the twin built from this (real) profile and its saved P0; nothing "
+        "connects; reports reach, joint limits, singularities, safety-box refusals, table contacts and "
+        "the duration (DATA_ROOT/dry_runs/)",
+    )  # fmt: skip
+
+
 def _default(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()

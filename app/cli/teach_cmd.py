@@ -2,6 +2,9 @@
 
 On the real cell jog or free-drive the arm to the pre-grasp pose first. On the twin ``--from-object``
 puts P0 at the profile's pre-grasp height above the object's true pose instead (tool down, yaw aligned).
+``--twin`` dry-runs a real profile on the twin: the arm at the real cell's saved P0, the teach and the
+grasp pose below it checked (reach, joint limits, singularities, safety box, table contacts); it writes
+dry_run.json and dry_run_paths.png under DATA_ROOT/dry_runs/ and never touches the real P0.
 """
 
 from __future__ import annotations
@@ -9,8 +12,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from app.cli.output import add_common, emit
+from app.cli.output import add_common, add_twin_flag, emit
 from app.config import load_profile
+from app.workflows.dry_run_jobs import dry_run_teach
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 from app.workflows.paths import Paths
 from app.workflows.teach import teach
@@ -32,11 +36,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--open-mm", type=float, default=None, help="gripper opening (default: gripper.open_width_mm)"
     )
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
+    add_twin_flag(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     profile = load_profile(args.profile)
+    if args.twin:
+        dry = dry_run_teach(
+            profile, Paths(data_root=Path(args.data_root)), args.object, from_object=args.from_object,
+            grasp_depth_m=args.grasp_depth_m, open_mm=args.open_mm,
+        )  # fmt: skip
+        return emit(args, dry.report, dry.text)
     done = teach(
         profile, Paths(data_root=Path(args.data_root)), args.object, from_object=args.from_object,
         grasp_depth_m=args.grasp_depth_m, open_mm=args.open_mm,

@@ -8,7 +8,9 @@ TRIALS_DIR/OBJECT/trials.jsonl) before the next starts; a markdown and a CSV sum
 written next to it, and for each failed trial a contact sheet (PNG) of the frames the controller acted on
 with the predicted and the true corrections drawn (LOG_STEM-TRIAL_ID.failure.png). With --json the
 summary (trials, successes, success_rate, ci95, planar errors after coarse and after refine, the sheets)
-is one JSON object on stdout. Ctrl-C stops after braking the arm.
+is one JSON object on stdout. Ctrl-C stops after braking the arm. ``--twin`` dry-runs a real profile's
+trials on the twin (its saved P0; models from --models-root, or --blind for none): see dry_run.json and
+dry_run_paths.png under DATA_ROOT/dry_runs/.
 """
 
 from __future__ import annotations
@@ -19,12 +21,13 @@ import threading
 from pathlib import Path
 
 from app.cli.collect_cmd import EXIT_INTERRUPTED, sigint_sets
-from app.cli.output import add_common, emit
+from app.cli.output import add_common, add_twin_flag, emit
 from app.config import load_profile
 from app.config.schema import Profile
 from app.control.trials import TrialOptions, TrialProgress
 from app.control.trials.log import summary_markdown
 from app.errors import ConfigError
+from app.workflows.dry_run_jobs import dry_run_trials
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 from app.workflows.paths import Paths
 from app.workflows.trials import StageFamilies, run_trials
@@ -68,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.add_argument("--models-root", default="models", help="model store root (default ./models)")
+    add_twin_flag(parser)
     parser.set_defaults(func=run)
 
 
@@ -108,6 +112,18 @@ def run(args: argparse.Namespace) -> int:
     log_path = Path(args.log) if args.log else None
     paths = Paths.of(profile, args.data_root, args.models_root)
     cancel = threading.Event()
+    if args.twin:
+        with sigint_sets(cancel):
+            dry = dry_run_trials(
+                profile,
+                paths,
+                args.object,
+                options,
+                families=families,
+                cancel=cancel,
+                progress=_progress_line,
+            )
+        return emit(args, dry.report, dry.text)
     with sigint_sets(cancel):
         # on the twin a fresh clone has no P0 yet: the workflow teaches it from the object first
         outcome = run_trials(
