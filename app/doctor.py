@@ -3,6 +3,8 @@
 ``run_doctor(profile, move=False)`` connects each device on its own (one that does not answer does not
 hide the others), reads what it is and its state, and with ``move`` makes a tiny safe motion: the TCP 5 mm
 up and back through the safety gate and the motion core, the gripper open, closed a little and open again.
+With ``camera_latency`` it also sways the TCP a few mm (``measure_camera_latency``) and matches the image
+motion to the TCP's to measure the camera's capture latency (``app.hw.camera_latency``).
 ``diagnose_cell(cell, profile)`` runs the same checks on a cell that is already open (the TUI's).
 An operator runs this first on a new cell: every failure says what happened and what to do.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import socket
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,8 +30,16 @@ from app.cell_factory import (
     open_cell,
 )
 from app.config.schema import Profile
-from app.control.motion import CartesianMotion, GuardedArm
+from app.control.motion import CartesianMotion, GuardedArm, ServoStream
 from app.errors import AppError, HardwareError
+from app.hw.camera_latency import (
+    MAX_LAG_S,
+    MIN_FRAMES,
+    MIN_LAG_S,
+    estimate_latency,
+    free_band,
+    image_positions,
+)
 from app.hw.contracts import Cell
 
 log = logging.getLogger(__name__)
@@ -42,6 +53,12 @@ GRIP_CLOSE_BY_MM = 30.0  # the gripper check closes this far from the open width
 GRIP_TOLERANCE_MM = 2.0
 CAMERA_WINDOW_S = 1.0
 MIN_RATE_FRACTION = 0.5  # a camera below half its camera.fps fails
+DARK_LEVEL, BRIGHT_LEVEL = 30.0, 225.0  # a mean grey level outside these is worth a warning
+SWAY_AMPLITUDE_M = 0.004  # the latency sway: a few mm along base x, well inside any [safety] box
+SWAY_PERIOD_S = 1.0  # over twice the lag window, so one lag fits (see app.hw.camera_latency)
+SWAY_CYCLES = 3
+SWAY_POST_ROLL_S = 0.2  # still frames after the sway, past -MIN_LAG_S of states
+MIN_LATENCY_QUALITY = 0.8  # R^2 of image motion explained by the TCP motion below which it is refused
 DASHBOARD_QUERIES = {
     "polyscope": "PolyscopeVersion",
     "serial": "get serial number",
@@ -60,6 +77,8 @@ class DeviceCheck:
     message: str = ""  # the first problem and what to do ("" when ok)
     info: dict[str, Any] = field(default_factory=dict)  # identity and state
     move: dict[str, Any] | None = None  # what --move did
+    latency: dict[str, Any] | None = None  # what --camera-latency measured (the camera's check)
+    warnings: list[str] = field(default_factory=list)  # worth fixing, but the device works
 
     def fail(self, message: str) -> None:
         if self.ok or not self.message:
@@ -76,6 +95,7 @@ class DoctorReport:
     kind: str
     moved: bool
     devices: list[DeviceCheck]
+    source_path: str = ""  # the profile file, where --camera-latency writes camera.latency_s
 
     @property
     def ok(self) -> bool:
@@ -87,14 +107,20 @@ class DoctorReport:
 
 
 def run_doctor(
-    profile: Profile, move: bool = False, camera_window_s: float = CAMERA_WINDOW_S
+    profile: Profile,
+    move: bool = False,
+    camera_window_s: float = CAMERA_WINDOW_S,
+    camera_latency: bool = False,
+    image_size_px: tuple[int, int] | None = None,
 ) -> DoctorReport:
-    """Open every device of ``profile`` separately, check it (and move it with ``move``), close it."""
+    """Open every device of ``profile`` separately, check it (and move it with ``move``; sway it and
+    measure the camera's latency with ``camera_latency``), close it. ``image_size_px``: the twin's
+    render size (default the camera's)."""
     if profile.kind == "sim":
-        cell = open_cell(profile)
+        cell = open_cell(profile, image_size_px)
         try:
             twin_checks = [DeviceCheck(name, f"twin {name}", reachable=True) for name in REAL_DEVICES]
-            return diagnose_cell(cell, profile, move, twin_checks, camera_window_s)
+            return diagnose_cell(cell, profile, move, twin_checks, camera_window_s, camera_latency)
         finally:
             cell.close()
     checks = []
@@ -110,24 +136,28 @@ def run_doctor(
             check.fail(str(exc))
     try:
         _check_devices(devices, profile, move, checks, camera_window_s)
+        if camera_latency:
+            check_camera_latency(devices, profile, checks)
     finally:
         for name in reversed(REAL_DEVICES):  # camera, gripper, arm: the order Cell.close() uses
             if name in devices:
                 with contextlib.suppress(Exception):
                     devices[name].close()
-    return DoctorReport(profile.name, profile.kind, move, checks)
+    return DoctorReport(profile.name, profile.kind, move, checks, profile.source_path)
 
 
 def diagnose_cell(
     cell: Cell, profile: Profile, move: bool = False, checks: list[DeviceCheck] | None = None,
-    camera_window_s: float = CAMERA_WINDOW_S,
+    camera_window_s: float = CAMERA_WINDOW_S, camera_latency: bool = False,
 ) -> DoctorReport:  # fmt: skip
     """The doctor's checks on an open cell (nothing is closed here)."""
     if checks is None:
         checks = [DeviceCheck(n, device_address(profile, n), reachable=True) for n in REAL_DEVICES]
     devices = {"arm": cell.arm, "gripper": cell.gripper, "camera": cell.camera, "clock": cell.clock}
     _check_devices(devices, profile, move, checks, camera_window_s)
-    return DoctorReport(profile.name, cell.kind, move, checks)
+    if camera_latency:
+        check_camera_latency(devices, profile, checks)
+    return DoctorReport(profile.name, cell.kind, move, checks, profile.source_path)
 
 
 def _check_devices(
@@ -201,10 +231,7 @@ def move_arm_up_and_back(safe: GuardedArm, profile: Profile, attempts: int = MOV
     A move stopped by the control-loop watchdog (this PC missed the 500 Hz deadline) is tried again from
     where it stopped, always returning to the same start; the stops are counted in the result.
     """
-    motion_cfg = dataclasses.replace(
-        profile.motion, max_speed_mps=min(profile.motion.max_speed_mps, MOVE_SPEED_MPS)
-    )
-    motion = CartesianMotion(safe, motion_cfg)
+    motion = CartesianMotion(safe, _slow(profile))
     start = np.array(safe.read_state().tcp_pose_in_base, dtype=float)
     up = start.copy()
     up[2] += MOVE_UP_M
@@ -300,6 +327,9 @@ def check_camera(camera: Any, clock: Any, profile: Profile, check: DeviceCheck, 
     check.info.update(frame_size_px=[int(first.image.shape[1]), int(first.image.shape[0])],
                       frame_age_ms=round(age_s * 1e3, 1), rate_fps=round(rate, 2),
                       frames_in_window=len(frames))  # fmt: skip
+    check.info["controls"] = camera_controls(camera)
+    check.info["mean_level"] = round(float(frames[-1].image.mean()), 1)
+    check.warnings += camera_warnings(check.info["controls"], check.info["mean_level"])
     if rate < MIN_RATE_FRACTION * profile.camera.fps:
         check.fail(
             f"{check.address} delivers {rate:.1f} fps, under half of camera.fps = {profile.camera.fps:g}: "
@@ -310,3 +340,172 @@ def check_camera(camera: Any, clock: Any, profile: Profile, check: DeviceCheck, 
             f"{check.address}: the newest frame is {age_s * 1e3:.0f} ms old (limit "
             f"{profile.camera.max_frame_age_s * 1e3:.0f} ms): visual control would pause; check the link"
         )
+
+
+def camera_controls(camera: Any) -> dict[str, dict[str, Any]]:
+    """Each camera control as asked for and as the camera reads it back: a V4L2 camera's from its open,
+    the twin's (which honours them all); empty for a stream or a file, whose images are what they are."""
+    health = getattr(camera, "health", None)
+    if callable(health):
+        return {r.key: r.as_dict() for r in getattr(health(), "controls", ())}
+    return dict(getattr(camera, "controls", {}))
+
+
+def camera_warnings(controls: dict[str, dict[str, Any]], mean_level: float) -> list[str]:
+    """What an operator should fix about the camera's settings, though it delivers frames."""
+    warnings = []
+    autofocus = controls.get("autofocus", {}).get("read_back")
+    if autofocus is not None and float(autofocus) >= 0.5:
+        warnings.append(
+            "autofocus is on: a wrist camera's autofocus hunts while the arm moves and blurs the frames; set "
+            "camera.autofocus = false and camera.focus for the working distance"
+        )
+    for key, c in controls.items():
+        if not c["took"]:
+            shown = "nothing" if c["read_back"] is None else f"{c['read_back']:g}"
+            warnings.append(
+                f"camera.{key} = {c['requested']:g} did not take (the camera reports {shown}): check the "
+                f"camera's range with `v4l2-ctl --list-ctrls`, or leave the key at its default"
+            )
+    if mean_level < DARK_LEVEL or mean_level > BRIGHT_LEVEL:
+        how = "raise camera.exposure or camera.gain" if mean_level < DARK_LEVEL else "lower camera.exposure"
+        warnings.append(f"the image's mean grey level is {mean_level:.0f} of 255: {how}, or change the light")
+    return warnings
+
+
+# --- camera latency --------------------------------------------------------------------------------------
+
+
+@dataclass
+class SwayRecord:
+    """What the latency sway recorded: the frames and every arm state, on the cell clock."""
+
+    frame_times_s: np.ndarray
+    images: list[np.ndarray]
+    state_times_s: np.ndarray
+    tcp_positions_m: np.ndarray
+
+
+def sway_offset_m(t_s: float) -> float:
+    """The sway's TCP offset along base x at ``t_s`` into it: a sine under a raised-cosine envelope, so
+    it starts and ends at rest, and its growing swings are not periodic (one lag fits best)."""
+    duration_s = SWAY_PERIOD_S * SWAY_CYCLES
+    if not 0.0 <= t_s <= duration_s:
+        return 0.0
+    envelope = 0.5 * (1.0 - math.cos(2.0 * math.pi * t_s / duration_s))
+    return SWAY_AMPLITUDE_M * envelope * math.sin(2.0 * math.pi * t_s / SWAY_PERIOD_S)
+
+
+def record_sway(safe: GuardedArm, camera: Any, profile: Profile) -> SwayRecord:
+    """Stream the sway through the guarded arm, keeping every arm state and every new frame; the arm is
+    still for ``MAX_LAG_S`` before (frames late by up to that still have states) and after it."""
+    stream = ServoStream(safe, profile.motion)
+    start = np.array(safe.read_state().tcp_pose_in_base, dtype=float)
+    states: list[Any] = []
+    times, images, seq = [], [], -1
+    cycles = round((MAX_LAG_S + SWAY_PERIOD_S * SWAY_CYCLES + SWAY_POST_ROLL_S) / safe.period_s)
+    with safe.listening(states.append):
+        try:
+            for k in range(cycles):
+                target = start.copy()
+                target[0] += sway_offset_m(k * safe.period_s - MAX_LAG_S)
+                stream.set_target(target)
+                stream.step()
+                frame = camera.latest()
+                if frame is not None and frame.seq != seq:
+                    times.append(frame.timestamp_s)
+                    images.append(frame.image)
+                    seq = frame.seq
+        finally:
+            stream.stop()
+    return SwayRecord(
+        np.array(times), images, np.array([s.timestamp_s for s in states]),
+        np.array([s.tcp_pose_in_base[:3] for s in states]),
+    )  # fmt: skip
+
+
+def measure_camera_latency(
+    safe: GuardedArm, camera: Any, profile: Profile, attempts: int = MOVE_ATTEMPTS
+) -> dict[str, Any]:
+    """Sway, then estimate the frames' delay behind the arm; ``latency_s`` is the total (the profile's
+    ``camera.latency_s``, already off the stamps, plus what is still left), ready for the profile. A sway
+    the control-loop watchdog stopped (a loaded PC) is tried again, as the test motion is."""
+    record = _sway_and_return(safe, camera, profile, attempts)
+    if len(record.images) < MIN_FRAMES:
+        raise HardwareError(
+            f"the camera delivered {len(record.images)} frames during the {SWAY_PERIOD_S * SWAY_CYCLES:g} s "
+            f"sway (need {MIN_FRAMES}): check its rate with a plain `doctor` first"
+        )
+    rows = free_band(profile.train.tool_mask, record.images[0].shape[0])
+    image = image_positions(record.images, rows)
+    est = estimate_latency(record.frame_times_s, image, record.state_times_s, record.tcp_positions_m)
+    total = float(profile.camera.latency_s + est.lag_s)
+    result = {
+        "latency_s": round(max(0.0, total), 4), "residual_s": round(est.lag_s, 4),
+        "quality": round(est.quality, 3), "frames": est.frames,
+        "px_per_mm": round(est.px_per_m / 1e3, 3), "sway_mm": round(SWAY_AMPLITUDE_M * 1e3, 2),
+    }  # fmt: skip
+    message = _latency_problem(est.lag_s, est.quality, total)
+    return {"ok": not message, "message": message} | result
+
+
+def _sway_and_return(safe: GuardedArm, camera: Any, profile: Profile, attempts: int) -> SwayRecord:
+    """``record_sway``, then the TCP exactly back at its start (after any other error it stays stopped
+    where it is, at most the sway's amplitude away)."""
+    start = np.array(safe.read_state().tcp_pose_in_base, dtype=float)
+    back = CartesianMotion(safe, _slow(profile))
+    for attempt in range(1, attempts):
+        try:
+            record = record_sway(safe, camera, profile)
+        except HardwareError as exc:
+            if WATCHDOG_TEXT not in str(exc):
+                raise
+            log.warning("doctor: latency sway attempt %d stopped (%s); trying again", attempt, exc)
+            back.move_to(start)
+            continue
+        back.move_to(start)
+        return record
+    record = record_sway(safe, camera, profile)  # the last attempt: its error is the doctor's answer
+    back.move_to(start)
+    return record
+
+
+def _latency_problem(lag_s: float, quality: float, total_s: float) -> str:
+    if quality < MIN_LATENCY_QUALITY:
+        return (
+            f"the image motion does not follow the sway (fit R^2 {quality:.2f}, need "
+            f"{MIN_LATENCY_QUALITY}): give the camera a lit, textured view (not a plain table), keep the "
+            f"fingers inside [train] tool_mask, and run it again"
+        )
+    if not MIN_LAG_S + 0.002 < lag_s < MAX_LAG_S - 0.002:
+        return (
+            f"the best lag {lag_s * 1e3:.0f} ms is at the edge of the window tried "
+            f"[{MIN_LAG_S * 1e3:.0f}, {MAX_LAG_S * 1e3:.0f}] ms: check camera.latency_s and the camera's rate"
+        )
+    if total_s < -0.005:
+        return (
+            f"the frames lead the arm by {-total_s * 1e3:.0f} ms: check that the camera and arm share a clock"
+        )
+    return ""
+
+
+def check_camera_latency(devices: dict[str, Any], profile: Profile, checks: list[DeviceCheck]) -> None:
+    """``measure_camera_latency`` on the camera's check, when the arm and camera checks passed."""
+    by_name = {c.device: c for c in checks}
+    camera = by_name["camera"]
+    if not (by_name["arm"].ok and camera.ok):
+        camera.fail("the camera latency needs a working arm and camera: fix the failures above first")
+        return
+    try:
+        camera.latency = measure_camera_latency(devices["arm"], devices["camera"], profile)
+    except (AppError, ValueError) as exc:
+        camera.fail(f"camera latency: {exc}")
+        return
+    if not camera.latency["ok"]:
+        camera.fail(f"camera latency: {camera.latency['message']}")
+
+
+def _slow(profile: Profile) -> Any:
+    return dataclasses.replace(
+        profile.motion, max_speed_mps=min(profile.motion.max_speed_mps, MOVE_SPEED_MPS)
+    )

@@ -69,20 +69,53 @@ class CameraConfig:
     mount_tilt_deg: float = num(15.0, -90.0, 90.0, "tilt of the optical axis toward the tool axis")
     max_frame_age_s: float = num(0.2, 0.005, 5.0, "older frames are stale and pause visual control")
     noise_std: float = num(0.0, 0.0, 50.0, "twin: read noise, std on the 0-255 scale, fresh every frame")
-    # The twin's C920-like sensor and lens (twin only: on the real cell the camera is what it is; #17
-    # brings the real camera's controls). 0 / off leaves each effect out.
+    # The camera's controls: the real camera gets them through OpenCV when it opens (V4L2 units, read
+    # back and logged when one does not take; `doctor` shows both) and the twin honours them. The
+    # defaults lock everything, so images keep one look between collection and trials: a wrist camera's
+    # working distance hardly changes, and autofocus and auto exposure would hunt as the arm moves.
+    autofocus: bool = flag(False, "autofocus; off holds the lens at focus (twin: hunts while moving)")
+    focus: float = num(75.0, 0.0, 255.0, "manual focus, V4L2 focus_absolute (C920: 0 far .. 250 near)")
+    auto_exposure: bool = flag(
+        False,
+        "auto exposure (V4L2 aperture priority); off locks it at exposure; twin: drives the image mean to "
+        "ae_target",
+    )
+    exposure: float = num(
+        156.0,
+        1.0,
+        10000.0,
+        "manual exposure, V4L2 exposure_absolute in 100 us (C920: 3-2047; 156 = 15.6 ms, short enough for "
+        "little motion blur); twin: brightness x exposure / 156",
+    )
+    gain: float = num(0.0, 0.0, 255.0, "sensor gain, V4L2 units (C920: 0-255); twin: x 2^(gain/64)")
+    auto_white_balance: bool = flag(False, "auto white balance (twin: grey world); off locks white_balance_k")
+    white_balance_k: float = num(5500.0, 2000.0, 12000.0, "locked white balance (K; C920: 2000-6500)")
+    latency_s: float = num(
+        0.0,
+        0.0,
+        0.5,
+        "the delay from exposure to a frame's timestamp, subtracted from every frame's timestamp (`doctor "
+        "--camera-latency` measures it)",
+    )
+    # The twin's C920-like sensor and lens (twin only). 0 / off leaves each effect out.
     shot_noise: float = num(0.0, 0.0, 4.0, "twin: shot noise gain: std = sqrt(gain * level), 0-255 scale")
-    auto_exposure: bool = flag(False, "twin: auto exposure drives the image mean to ae_target (else locked)")
     exposure_gain: float = num(1.0, 0.05, 20.0, "twin: locked exposure as an image gain; auto: its start")
     ae_target: float = num(110.0, 10.0, 245.0, "twin: the mean grey level auto exposure aims at")
-    auto_white_balance: bool = flag(False, "twin: grey-world auto white balance (else locked)")
-    white_balance_k: float = num(5500.0, 2000.0, 12000.0, "twin: locked white balance, colour temperature")
     auto_time_constant_s: float = num(0.5, 0.01, 10.0, "twin: how fast auto exposure / white balance adapt")
+    defocus_blur_px: float = num(
+        0.0,
+        0.0,
+        20.0,
+        "twin: lens blur sigma (px at 640 px wide) per dioptre of focus error (focus f is sharp at 25/f m); "
+        "0 = a pinhole, sharp at any focus",
+    )
     distortion_k1: float = num(0.0, -0.5, 0.5, "twin: radial lens distortion r' = r (1 + k1 r^2 + k2 r^4)")
     distortion_k2: float = num(0.0, -0.5, 0.5, "twin: radial distortion, 4th order")
-    exposure_time_s: float = num(0.0, 0.0, 0.1, "twin: exposure time: motion blur from the camera's motion")
+    exposure_time_s: float = num(0.0, 0.0, 0.1, "twin: motion blur window (not exposure's)")
     jpeg_quality: int = num(0, 0, 100, "twin: MJPEG compression quality (0 = uncompressed)")
-    sim_latency_s: float = num(0.0, 0.0, 0.5, "twin: a frame shows the world this long before its stamp")
+    sim_latency_s: float = num(
+        0.0, 0.0, 0.5, "twin: a frame shows the world this long before its capture (latency_s takes it off)"
+    )
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,10 @@ Each source has ``open()`` (HardwareError when it cannot), ``grab()`` (True when
 blocks until the next one) and ``retrieve()`` (the BGR image of the last grab, or None). File sources
 are paced at ``camera.fps`` like a camera's frame clock and can loop; ``ended`` is True once a non-looping
 source ran out, so the grabber knows a reopen will not help.
+
+A V4L2 camera also gets the profile's controls when it opens (``apply_controls``: focus, exposure, white
+balance, gain), each read back: ``controls`` keeps what the camera really runs with, and one that did not
+take is logged. A stream's or a file's images are what they are: their ``controls`` stay empty.
 """
 
 from __future__ import annotations
@@ -12,7 +16,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -32,15 +38,87 @@ def fourcc_text(code: float) -> str:
 
 
 def _open_capture(
-    target: int | str, failure: str, *backend_params
+    target: int | str, failure: str, *backend_params, capture: Any = cv2.VideoCapture
 ) -> tuple[cv2.VideoCapture, tuple[int, int]]:
-    """An opened ``cv2.VideoCapture(target, *backend_params)`` and the frame size it reports;
-    HardwareError(``failure``) when it does not open (released first, so no half-open device stays held)."""
-    cap = cv2.VideoCapture(target, *backend_params)
+    """An opened ``capture(target, *backend_params)`` (``cv2.VideoCapture``, or a stand-in with its
+    interface) and the frame size it reports; HardwareError(``failure``) when it does not open (released
+    first, so no half-open device stays held)."""
+    cap = capture(target, *backend_params)
     if not cap.isOpened():
         cap.release()
         raise HardwareError(failure)
     return cap, (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+
+
+V4L2_AUTO_EXPOSURE = {True: 3.0, False: 1.0}  # V4L2 exposure_auto menu: 3 aperture priority, 1 manual
+# (key, property, the auto key whose being off makes it apply): the auto switch goes first, so the
+# manual value that follows is not overridden by the camera's own loop
+CONTROLS = (
+    ("autofocus", cv2.CAP_PROP_AUTOFOCUS, None),
+    ("focus", cv2.CAP_PROP_FOCUS, "autofocus"),
+    ("auto_exposure", cv2.CAP_PROP_AUTO_EXPOSURE, None),
+    ("exposure", cv2.CAP_PROP_EXPOSURE, "auto_exposure"),
+    ("gain", cv2.CAP_PROP_GAIN, None),
+    ("auto_white_balance", cv2.CAP_PROP_AUTO_WB, None),
+    ("white_balance_k", cv2.CAP_PROP_WB_TEMPERATURE, "auto_white_balance"),
+)
+CONTROL_KEYS = tuple(key for key, _, _ in CONTROLS)
+CONTROL_TOLERANCE = 0.02  # a value read back within 2 % (or 1 unit) took: cameras round to their steps
+
+
+@dataclass(frozen=True)
+class ControlReading:
+    """One camera control: what the profile asked for and what the camera reports afterwards."""
+
+    key: str  # the [camera] key
+    requested: float  # in the device's units (auto_exposure as the V4L2 menu value)
+    read_back: float | None  # None: the backend does not report it
+    accepted: bool  # set() returned True
+
+    @property
+    def took(self) -> bool:
+        if not self.accepted or self.read_back is None:
+            return False
+        return abs(self.read_back - self.requested) <= max(1.0, CONTROL_TOLERANCE * abs(self.requested))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"requested": self.requested, "read_back": self.read_back, "took": self.took}
+
+
+def control_value(cfg: CameraConfig, key: str) -> float:
+    """``camera.<key>`` as the device takes it: switches as 1/0, auto exposure as the V4L2 menu value."""
+    value = getattr(cfg, key)
+    if key == "auto_exposure":
+        return V4L2_AUTO_EXPOSURE[bool(value)]
+    return float(value)
+
+
+def apply_controls(cap: Any, cfg: CameraConfig) -> tuple[ControlReading, ...]:
+    """Set the profile's controls on an open capture (anything with OpenCV's ``set``/``get``), read
+    each back and log those that did not take. A manual value whose auto switch is on is not sent."""
+    readings = []
+    for key, prop, auto_key in CONTROLS:
+        if auto_key is not None and getattr(cfg, auto_key):
+            continue  # the camera's own loop sets it
+        requested = control_value(cfg, key)
+        accepted = bool(cap.set(prop, requested))
+        value = float(cap.get(prop))
+        reading = ControlReading(key, requested, value if value >= 0 else None, accepted)
+        if not reading.took:
+            log.warning("camera control %s", _refusal(reading))
+        readings.append(reading)
+    return tuple(readings)
+
+
+def _refusal(reading: ControlReading) -> str:
+    if not reading.accepted:
+        return f"camera.{reading.key} = {reading.requested:g} was refused by the camera (it may lack it)"
+    if reading.read_back is None:
+        return f"camera.{reading.key} = {reading.requested:g} was sent but the camera does not report it"
+    return (
+        f"camera.{reading.key} = {reading.requested:g} did not take: the camera reports "
+        f"{reading.read_back:g} (check the range with `v4l2-ctl -d DEVICE --list-ctrls`)"
+    )
 
 
 class Pacer:
@@ -72,6 +150,7 @@ class _CaptureSource:
         self.ended = False
         self.size_px = (cfg.width_px, cfg.height_px)  # the profile's until open() reads back the real one
         self.mode = ""
+        self.controls: tuple[ControlReading, ...] = ()  # as read back at the last open
         self._cap: cv2.VideoCapture | None = None
 
     def grab(self) -> bool:
@@ -90,10 +169,12 @@ class _CaptureSource:
 
 
 class V4L2Source(_CaptureSource):
-    """A USB camera through OpenCV's V4L2 backend, mode requested at open time."""
+    """A USB camera through OpenCV's V4L2 backend, mode and controls requested at open time.
+    ``capture`` builds the capture (``cv2.VideoCapture``; a test's stand-in backend)."""
 
-    def __init__(self, cfg: CameraConfig, stop: threading.Event) -> None:
+    def __init__(self, cfg: CameraConfig, stop: threading.Event, capture: Any = cv2.VideoCapture) -> None:
         self.cfg = cfg
+        self._capture = capture
         self.device: int | str = int(cfg.device) if cfg.device.isdigit() else cfg.device
         super().__init__(cfg, f"V4L2 camera {cfg.device}")
 
@@ -110,7 +191,9 @@ class V4L2Source(_CaptureSource):
             f"(ls /dev/v4l/by-id), that no other program uses it, and that you are in the video group"
         )
         # The driver may substitute the nearest mode it supports: read back what we really got.
-        cap, (width, height) = _open_capture(self.device, failure, cv2.CAP_V4L2, params)
+        cap, (width, height) = _open_capture(
+            self.device, failure, cv2.CAP_V4L2, params, capture=self._capture
+        )
         self.size_px = (width, height)
         self.mode = (
             f"{width}x{height} {fourcc_text(cap.get(cv2.CAP_PROP_FOURCC))} "
@@ -121,6 +204,7 @@ class V4L2Source(_CaptureSource):
                 "camera %s gave %dx%d instead of the requested %dx%d",
                 self.cfg.device, width, height, self.cfg.width_px, self.cfg.height_px,
             )  # fmt: skip
+        self.controls = apply_controls(cap, self.cfg)
         self._cap = cap
 
 
@@ -171,6 +255,7 @@ class _PacedFileSource:
         self.ended = False
         self.size_px = (cfg.width_px, cfg.height_px)
         self.mode = ""
+        self.controls: tuple[ControlReading, ...] = ()  # a file's images are what they are
         self._pacer = Pacer(cfg.fps, stop)
         self._image: np.ndarray | None = None
 
@@ -267,10 +352,11 @@ class ImageFolderSource(_PacedFileSource):
         self._files = []
 
 
-def make_source(cfg: CameraConfig, stop: threading.Event, loop: bool):
-    """The frame source for ``camera.source``; the twin's camera lives in app.sim, not here."""
+def make_source(cfg: CameraConfig, stop: threading.Event, loop: bool, capture: Any = cv2.VideoCapture):
+    """The frame source for ``camera.source``; the twin's camera lives in app.sim, not here. ``capture``
+    builds a V4L2 camera's capture (a test's stand-in backend)."""
     if cfg.source == "usb":
-        return V4L2Source(cfg, stop)
+        return V4L2Source(cfg, stop, capture)
     if cfg.source == "url":
         return UrlSource(cfg, stop)
     if cfg.source == "file":

@@ -6,7 +6,10 @@ image folder standing in.
 
 Camera stacks queue frames, so a reader slower than the camera gets old images; one daemon thread owns
 the capture, grabs without pause, stamps each frame with ``time.monotonic()`` right after the grab and
-keeps only the newest (OpenCV issue #13145). Consumers read ``latest()`` or block in ``wait_newer``.
+keeps only the newest (OpenCV issue #13145). The stamp is the grab time less ``camera.latency_s`` (the
+delay from exposure to the grab, ``doctor --camera-latency``), so labels and the servo see when the
+image was taken. A V4L2 camera gets the profile's controls when it opens: ``health().controls`` holds
+what it read back. Consumers read ``latest()`` or block in ``wait_newer``.
 ``max_failed_grabs`` failures in a row mark the camera unhealthy (logged, in ``health()``) and start
 reopen attempts.
 """
@@ -17,13 +20,14 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 
 from app.config.schema import CameraConfig
 from app.errors import HardwareError
 from app.hw.camera_guard import FrameGuard
-from app.hw.camera_sources import make_source
+from app.hw.camera_sources import ControlReading, make_source
 from app.hw.contracts import Frame
 
 log = logging.getLogger(__name__)
@@ -38,6 +42,7 @@ class CameraHealth:
     reason: str  # why it is unhealthy, "" when healthy
     source: str
     mode: str  # the mode actually delivered (read back from the device)
+    controls: tuple[ControlReading, ...] = ()  # focus, exposure, ... as read back at the last open
 
 
 class OpenCvCamera:
@@ -50,7 +55,9 @@ class OpenCvCamera:
         loop: bool = True,
         max_failed_grabs: int = 5,
         reopen_interval_s: float = 0.5,
+        capture: Any = cv2.VideoCapture,
     ) -> None:
+        """``capture`` builds a V4L2 camera's capture: ``cv2.VideoCapture``, or a stand-in backend."""
         self.cfg = camera_cfg
         self.width_px = camera_cfg.width_px
         self.height_px = camera_cfg.height_px
@@ -58,7 +65,8 @@ class OpenCvCamera:
         self.reopen_interval_s = reopen_interval_s
         self.guard = FrameGuard(camera_cfg.max_frame_age_s)
         self._stop = threading.Event()
-        self._source = make_source(camera_cfg, self._stop, loop)
+        self._latency_s = float(camera_cfg.latency_s)
+        self._source = make_source(camera_cfg, self._stop, loop, capture)
         self._cond = threading.Condition()
         self._frame: Frame | None = None
         self._seq = 0
@@ -128,6 +136,7 @@ class OpenCvCamera:
                 reason=self._reason or ("" if self._thread is not None else "not open"),
                 source=self._source.description,
                 mode=self._source.mode,
+                controls=self._source.controls,
             )
 
     def _no_frame_message(self, seq: int, timeout_s: float) -> str:
@@ -147,7 +156,8 @@ class OpenCvCamera:
                 self._try_reopen()
                 continue
             grabbed = self._source.grab()
-            captured_s = time.monotonic()  # right after the grab: the capture instant on the cell clock
+            # right after the grab, less the exposure-to-grab delay: the capture instant on the cell clock
+            captured_s = time.monotonic() - self._latency_s
             image = self._source.retrieve() if grabbed else None
             if image is None:
                 self._on_failure()

@@ -3,19 +3,26 @@
 The render is a perfect pinhole image, its lights tinted as a camera balanced for 5500 K
 (``randomize.REFERENCE_K``) sees them. ``CameraEffects`` turns it into what a wrist webcam sends, in
 this order:
-1. exposure gain and white balance: one gain per channel, one pass over the frame. They are linear, so
-   they commute with the blur and the remap below up to clipping, and on uint8 they cost least here;
-2. motion blur from the camera's own motion during the exposure, in the pinhole image (before the lens
+1. exposure and white balance: one gain per channel, one pass over the frame (``exposure_gain`` times
+   the manual ``exposure`` / 156 and sensor ``gain`` 2^(gain / 64) when auto exposure is off). They are
+   linear, so they commute with the blurs and the remap below up to clipping, and on uint8 they cost
+   least here;
+2. lens blur (``defocus_blur_px`` > 0): a Gaussian of sigma proportional to the focus error in dioptres
+   between the lens (``focus``, or the autofocus loop) and the scene under the image centre;
+3. motion blur from the camera's own motion during the exposure, in the pinhole image (before the lens
    bends it);
-3. radial lens distortion, a remap precomputed per image size;
-4. sensor noise, fresh every frame: shot noise (std sqrt(gain * level)) and read noise (std noise_std);
-5. MJPEG compression, as the C920 streams over USB.
+4. radial lens distortion, a remap precomputed per image size;
+5. sensor noise, fresh every frame: shot noise (std sqrt(gain * level)) and read noise (std noise_std),
+   both amplified by the sensor ``gain``;
+6. MJPEG compression, as the C920 streams over USB.
 An effect whose key is off is skipped: it costs nothing and leaves the image byte-identical.
 
 Auto exposure and grey-world white balance are first-order loops in cell time (time constant
 ``auto_time_constant_s``), metered on the frame they produce and applied from the next frame on, as a
-webcam does. Capture latency and the exposure window are the caller's (``TwinCamera``): it renders the
-state at the right instant and hands ``process`` the image motion from ``scene_motion_px``.
+webcam does. Autofocus (``Autofocus``) settles on the scene's distance when the camera holds still
+and hunts, a focus swing that grows with the camera's speed, while it moves. Capture latency and the
+exposure window are the caller's (``TwinCamera``): it renders the state at the right instant and hands
+``process`` the image motion from ``scene_motion_px`` (and, for the lens blur, the scene's distance).
 """
 
 from __future__ import annotations
@@ -40,6 +47,15 @@ BLUR_POINTS = ((0.0, 0.0), (-0.25, 0.0), (0.25, 0.0), (0.0, -0.25), (0.0, 0.25))
 FALLBACK_DEPTH_M = 0.3  # rays that miss the table plane: a scene point this far along the ray
 _QUANTILES = np.array([NormalDist().inv_cdf((u + 0.5) / 256.0) for u in range(256)])
 UNIT_NORMAL_256 = _QUANTILES / _QUANTILES.std()  # 256 equiprobable N(0, 1) levels, unit variance
+REFERENCE_EXPOSURE = 156.0  # camera.exposure's default: the twin's render is exposed for it
+GAIN_DOUBLING = 64.0  # camera.gain units per doubling of the signal (and of the noise)
+FOCUS_DIOPTRE_PER_UNIT = 1.0 / 25.0  # the twin lens at focus f is sharp at 25 / f m (250: 10 cm)
+DEFOCUS_REFERENCE_WIDTH_PX = 640.0  # defocus_blur_px is per dioptre at this image width
+MIN_DEFOCUS_SIGMA_PX = 0.3  # a narrower blur leaves the frame as rendered
+AF_TIME_CONSTANT_S = 0.25  # the autofocus settles on a still scene this fast
+AF_HUNT_DIOPTRE = 1.5  # its focus swing while the view moves at AF_MOVING_MPS or faster
+AF_HUNT_HZ = 3.0  # the swing's rate: a contrast-detection search stepping through focus
+AF_MOVING_MPS = 0.02  # camera speed from which the autofocus hunts fully
 
 
 def focal_px(height_px: int, fovy_deg: float) -> float:
@@ -84,6 +100,65 @@ def locked_wb_gains(light_k: float, balance_k: float) -> np.ndarray:
     """
     ratio = balance_gains(light_k, balance_k) / balance_gains(light_k, REFERENCE_K)
     return ratio / ratio.mean()
+
+
+def sensor_gain(cfg: CameraConfig) -> float:
+    """The analog gain ``camera.gain`` sets: x2 per ``GAIN_DOUBLING`` units (signal and noise alike)."""
+    return 2.0 ** (float(cfg.gain) / GAIN_DOUBLING)
+
+
+def manual_brightness(cfg: CameraConfig) -> float:
+    """The image gain of the manual exposure and sensor gain relative to the defaults (1 at them); with
+    auto exposure on the loop picks the brightness and these hold no sway."""
+    if cfg.auto_exposure:
+        return 1.0
+    return float(cfg.exposure) / REFERENCE_EXPOSURE * sensor_gain(cfg)
+
+
+# --- focus -----------------------------------------------------------------------------------------
+
+
+def defocus_sigma_px(cfg: CameraConfig, lens_dioptre: float, scene_dioptre: float, width_px: int) -> float:
+    """The lens blur's sigma (px at ``width_px``) for a focus error between lens and scene."""
+    scale = width_px / DEFOCUS_REFERENCE_WIDTH_PX
+    return float(cfg.defocus_blur_px) * abs(lens_dioptre - scene_dioptre) * scale
+
+
+def lens_blur(image: np.ndarray, sigma_px: float) -> np.ndarray:
+    """A defocused lens: a Gaussian of ``sigma_px`` (one separable pass)."""
+    return cv2.GaussianBlur(image, (0, 0), sigmaX=sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+
+class Autofocus:
+    """The twin's contrast-detection autofocus, in dioptres on the cell clock.
+
+    Still, the lens settles on the scene (first order, ``AF_TIME_CONSTANT_S``). Moving, the view's
+    contrast keeps changing, so the search swings through focus: a sine of ``AF_HUNT_HZ`` whose swing
+    grows with the camera's speed (full at ``AF_MOVING_MPS``) and fades with the same time constant
+    once it stops. Not thread-safe: ``CameraEffects`` holds its lock around it."""
+
+    def __init__(self, start_dioptre: float) -> None:
+        self.lens_dioptre = float(start_dioptre)
+        self._track = float(start_dioptre)
+        self._swing = 0.0
+        self._last: tuple[float, np.ndarray] | None = None  # (stamp, camera position)
+
+    def update(self, stamp_s: float, camera_pos: np.ndarray, scene_dioptre: float) -> float:
+        """The lens's dioptre for the frame stamped ``stamp_s``; an older stamp changes nothing."""
+        pos = np.asarray(camera_pos, dtype=float)
+        if self._last is None:
+            self._track = scene_dioptre
+        elif stamp_s > self._last[0]:
+            dt = stamp_s - self._last[0]
+            alpha = 1.0 - math.exp(-dt / AF_TIME_CONSTANT_S)
+            speed = float(np.linalg.norm(pos - self._last[1])) / dt
+            self._track += alpha * (scene_dioptre - self._track)
+            self._swing += alpha * (AF_HUNT_DIOPTRE * min(1.0, speed / AF_MOVING_MPS) - self._swing)
+        else:
+            return self.lens_dioptre
+        self._last = (stamp_s, pos)
+        self.lens_dioptre = self._track + self._swing * math.sin(2.0 * math.pi * AF_HUNT_HZ * stamp_s)
+        return self.lens_dioptre
 
 
 # --- motion blur -----------------------------------------------------------------------------------
@@ -263,6 +338,8 @@ class CameraEffects:
         self._maps: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._light_k = float(light_k)
         self._gain = float(cfg.exposure_gain)
+        self._manual = manual_brightness(cfg)
+        self._autofocus = Autofocus(cfg.focus * FOCUS_DIOPTRE_PER_UNIT) if cfg.autofocus else None
         self._wb_k = float(cfg.white_balance_k)
         self._wb = locked_wb_gains(self._light_k, self._wb_k)
         self._gains: np.ndarray | None = None  # exposure x white balance; None: all exactly 1
@@ -285,6 +362,18 @@ class CameraEffects:
     @property
     def exposure_gain(self) -> float:
         return self._gain
+
+    @property
+    def needs_view(self) -> bool:
+        """Whether ``process`` wants the camera's position and scene distance (the lens blur does)."""
+        return self.cfg.defocus_blur_px > 0
+
+    @property
+    def lens_dioptre(self) -> float:
+        """Where the lens focuses now (dioptres): ``focus``, or where the autofocus has it."""
+        if self._autofocus is not None:
+            return self._autofocus.lens_dioptre
+        return float(self.cfg.focus) * FOCUS_DIOPTRE_PER_UNIT
 
     @property
     def white_balance_gains(self) -> np.ndarray:
@@ -312,10 +401,15 @@ class CameraEffects:
                 self._update_gains()
 
     def process(
-        self, image: np.ndarray, stamp_s: float | None = None, motion_px: np.ndarray | None = None
+        self,
+        image: np.ndarray,
+        stamp_s: float | None = None,
+        motion_px: np.ndarray | None = None,
+        view: tuple[np.ndarray, float] | None = None,
     ) -> np.ndarray:
         """The camera's frame from a render. ``stamp_s`` (cell time) advances the auto loops (None: a
-        preview, the loops hold); ``motion_px`` is the scene's image motion during the exposure."""
+        preview, the loops hold); ``motion_px`` is the scene's image motion during the exposure;
+        ``view`` is the camera's position and the scene's distance (m) at the image centre (lens blur)."""
         cfg = self.cfg
         with self._lock:
             gains = self._gains
@@ -323,6 +417,10 @@ class CameraEffects:
             image = apply_gains(image, gains)
         if stamp_s is not None and (cfg.auto_exposure or cfg.auto_white_balance):
             self._meter(image, stamp_s)
+        if view is not None and cfg.defocus_blur_px > 0:
+            sigma = self._defocus(image.shape[1], stamp_s, view)
+            if sigma >= MIN_DEFOCUS_SIGMA_PX:
+                image = lens_blur(image, sigma)
         if motion_px is not None:
             length = float(np.hypot(*motion_px))
             if length >= MIN_BLUR_PX:
@@ -341,12 +439,24 @@ class CameraEffects:
 
     # --- internals ----------------------------------------------------------------------------------
 
+    def _defocus(self, width_px: int, stamp_s: float | None, view: tuple[np.ndarray, float]) -> float:
+        camera_pos, distance_m = view
+        scene = 1.0 / max(float(distance_m), 1e-3)
+        with self._lock:
+            af = self._autofocus
+            lens = (
+                self.lens_dioptre if af is None or stamp_s is None else af.update(stamp_s, camera_pos, scene)
+            )
+        return defocus_sigma_px(self.cfg, lens, scene, width_px)
+
     def _set_noise(self, read_std: float) -> None:
-        read_std, shot = float(read_std), float(self.cfg.shot_noise)
+        # the sensor gain amplifies what the sensor adds: read noise std x g, shot noise variance x g
+        g = sensor_gain(self.cfg)
+        read_std, shot = float(read_std) * g, float(self.cfg.shot_noise) * g
         self._noise = noise_table(read_std, shot) if read_std > 0 or shot > 0 else None
 
     def _update_gains(self) -> None:
-        gains = self._gain * self._wb
+        gains = self._gain * self._manual * self._wb
         auto = self.cfg.auto_exposure or self.cfg.auto_white_balance
         self._gains = None if not auto and np.all(gains == 1.0) else gains
 

@@ -6,7 +6,8 @@ read and stops after ``IDLE_AFTER_S`` of cell time without a read, unless pinned
 - fast clock: inside the physics step that crosses the tick, in the stepping thread;
 - real-time clock: the physics thread copies the joints at the tick and a camera thread renders
   them, so rendering never stalls the 500 Hz physics.
-With ``camera.sim_latency_s`` the frame stamped t shows the state at t - latency, and with
+With ``camera.sim_latency_s`` the frame captured at t shows the state at t - latency; it is stamped
+t - ``camera.latency_s``, as the real camera's (so with the two equal the stamps are exact). With
 ``camera.exposure_time_s`` it is blurred by the camera's motion over the exposure before that: both
 come from a short ring of states pushed every control period. The sensor and lens (gains, white
 balance, blur, distortion, noise, MJPEG) are ``camera_effects.CameraEffects``.
@@ -24,8 +25,9 @@ import numpy as np
 
 from app.config.schema import Profile
 from app.errors import HardwareError
+from app.hw.camera_sources import CONTROL_KEYS, control_value
 from app.hw.contracts import Frame
-from app.sim.camera_effects import CameraEffects, StateHistory, scene_motion_px
+from app.sim.camera_effects import FALLBACK_DEPTH_M, CameraEffects, StateHistory, scene_motion_px
 
 log = logging.getLogger(__name__)
 
@@ -120,9 +122,19 @@ class FrameRenderer:
             end = (data.cam_xpos[self._camera_id], data.cam_xmat[self._camera_id])
             size = (self._width, self._height)
             motion = scene_motion_px(start, end, size, self.effects.fovy_deg, self._table_z_m)
-        image = self.effects.process(image, stamp_s, motion)
+        view = self._view(data) if self.effects.needs_view else None
+        image = self.effects.process(image, stamp_s, motion, view)
         image.setflags(write=False)
         return image
+
+    def _view(self, data) -> tuple[np.ndarray, float]:
+        """The camera's position and how far along its optical axis the table is (the lens blur's
+        scene; the object standing on it is nearer by its height, left out)."""
+        pos = data.cam_xpos[self._camera_id].copy()
+        axis = -data.cam_xmat[self._camera_id].reshape(3, 3)[:, 2]  # MuJoCo cameras look along -z
+        if axis[2] > -1e-6:
+            return pos, FALLBACK_DEPTH_M
+        return pos, float((self._table_z_m - pos[2]) / axis[2])
 
     def release_thread(self) -> None:
         """Free the calling thread's renderer (EGL contexts must be freed where they are current)."""
@@ -166,6 +178,8 @@ class TwinCamera:
         # real-time camera thread publishes a frame a render time after its tick, hence more slack.
         slack_s = self._interval_s if clock.realtime else physics.period_s
         self._stale_after_s = self._interval_s + slack_s
+        self._stamp_offset_s = float(profile.camera.latency_s)  # taken off every stamp, as on the cell
+        self._camera_cfg = profile.camera  # the controls it honours, for the doctor
         fovy = float(physics.model.cam_fovy[physics.idx.camera])
         self._effects = CameraEffects(profile.camera, fovy, profile.scene.light_temperature_k, seed)
         self._renderer = FrameRenderer(
@@ -200,7 +214,7 @@ class TwinCamera:
         now = self._clock.now()
         self._mark_read(now)
         frame = self._latest
-        if frame is None or now - frame.timestamp_s > self._stale_after_s:
+        if frame is None or now - (frame.timestamp_s + self._stamp_offset_s) > self._stale_after_s:
             with self._physics.lock:
                 stamp = self._physics.time_s
                 qpos, start = self._capture_state(stamp)
@@ -254,6 +268,13 @@ class TwinCamera:
     def effects(self) -> CameraEffects:
         """The sensor and lens pipeline (its gains show what auto exposure / white balance chose)."""
         return self._effects
+
+    @property
+    def controls(self) -> dict[str, dict[str, object]]:
+        """The camera controls as the doctor shows a real camera's, in its V4L2 units: the twin honours
+        every key, so what it reads back is what was asked for."""
+        values = {key: control_value(self._camera_cfg, key) for key in CONTROL_KEYS}
+        return {key: {"requested": v, "read_back": v, "took": True} for key, v in values.items()}
 
     @property
     def streaming(self) -> bool:
@@ -316,7 +337,8 @@ class TwinCamera:
                 self._publish(self._renderer.render(qpos, stamp_s=stamp, blur_from=start), stamp)
         self._renderer.release_thread()
 
-    def _publish(self, image: np.ndarray, stamp_s: float) -> None:
+    def _publish(self, image: np.ndarray, captured_s: float) -> None:
+        stamp_s = captured_s - self._stamp_offset_s
         with self._cond:
             if self._latest is not None and stamp_s < self._latest.timestamp_s:
                 return  # a render that lost the race to a newer frame: keep time order
