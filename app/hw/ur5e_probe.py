@@ -132,3 +132,23 @@ def probe_controller(host: str, timeout_s: float) -> dict[str, str]:
     probe_rtde(host, timeout_s)
     _connect(host, SCRIPT_PORT, timeout_s).close()
     return probe_dashboard(host, timeout_s)
+
+
+def unlock_protective_stop(host: str, timeout_s: float) -> str:
+    """Ask the dashboard to unlock a protective stop; returns its answer, or raises HardwareError with
+    what to do (UR refuses within 5 s of the stop; the operator must have inspected the cause)."""
+    with _connect(host, DASHBOARD_PORT, timeout_s) as sock:
+        reader = sock.makefile("r", encoding="utf-8", errors="replace")
+        try:
+            reader.readline()  # welcome line
+            answer = _ask(reader, sock, "unlock protective stop")
+            if answer.lower().startswith("protective stop releasing"):
+                _ask(reader, sock, "close safety popup")
+            _ask(reader, sock, "quit")
+        except (TimeoutError, OSError) as exc:
+            raise HardwareError(
+                f"the dashboard server of {host} did not answer the unlock within {timeout_s:.1f} s"
+            ) from exc
+    if not answer.lower().startswith("protective stop releasing"):
+        raise HardwareError(f"the controller did not unlock the protective stop: {answer}")
+    return answer

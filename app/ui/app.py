@@ -24,6 +24,7 @@ from textual.screen import Screen
 from textual.widgets import Footer, TabbedContent, TabPane
 from textual.worker import Worker, WorkerState
 
+from app.ui import recovery
 from app.ui.commands import PANE_OF_ACTION, palette_entries
 from app.ui.header import StatusHeader
 from app.ui.keys import PANE_FUNCTION_KEYS, STOP_KEYS, STOP_KEYS_TEXT, is_stop_key
@@ -33,6 +34,7 @@ from app.ui.screens.cell import CellPane
 from app.ui.screens.collect import CollectPane
 from app.ui.screens.confirm import ConfirmMotion
 from app.ui.screens.logs import LogsPane
+from app.ui.screens.recovery import RecoveryDialog
 from app.ui.screens.teach import TeachPane
 from app.ui.screens.train import TrainPane
 from app.ui.screens.trials import TrialsPane
@@ -256,6 +258,23 @@ class OperatorApp(App[int]):
                 self.notify(str(error), title=f"{worker.name} failed", severity="error", timeout=8)
             result = worker.result if state == WorkerState.SUCCESS else None
             owner.post_message(JobEnded(worker.name, result, error))
+            if error is not None:
+                self._offer_recovery(owner, error)
+
+    def _offer_recovery(self, owner: Pane, error: BaseException) -> None:
+        """A job the robot's protective stop ended: the recovery dialog (why, unlock, resume or abort)."""
+        stop = recovery.safety_stop_of(self.session, self.session.jobs.last(), error)
+        if stop is None:
+            return
+
+        def answered(answer: str | None) -> None:
+            resume = getattr(owner, "resume_run", None)
+            if answer == "resume" and stop.resume_dir and resume is not None:
+                resume(stop.resume_dir)
+            else:
+                self.notify(f"{stop.job} aborted after the stop", timeout=4)
+
+        self.push_screen(RecoveryDialog(stop, self.session), answered)
 
     # --- actions ------------------------------------------------------------------------------------
 

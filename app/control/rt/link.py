@@ -9,11 +9,14 @@ protective stop, a brake because this side went quiet) is raised here as ``Hardw
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +33,24 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S = 30.0  # spawning imports numpy, ruckig and ur_rtde; connecting probes the robot
 REQUEST_TIMEOUT_S = 10.0
 STOP_ACK_PERIODS = 50  # the child confirms a stop within a cycle; this is the give-up bound
+
+
+@contextlib.contextmanager
+def _std_streams_with_fds() -> Iterator[None]:
+    """Spawning passes ``sys.stderr``'s file descriptor to multiprocessing's resource tracker; a TUI
+    that captures output replaces it with an object whose ``fileno()`` is -1, and the spawn fails ("bad
+    value(s) in fds_to_keep"). The process's own stderr stands in while the child starts."""
+    saved = sys.stderr
+    try:
+        fd = saved.fileno()
+    except (AttributeError, OSError, ValueError):
+        fd = -1
+    if fd < 0 and sys.__stderr__ is not None:
+        sys.stderr = sys.__stderr__
+    try:
+        yield
+    finally:
+        sys.stderr = saved
 
 
 @dataclass(frozen=True)
@@ -70,7 +91,11 @@ class ServoLink:
     def start(self) -> ServoLink:
         """Spawn the child, which connects the arm; HardwareError with its reason when it cannot."""
         ctx = multiprocessing.get_context("spawn")  # fork would copy the parent's threads (EGL, torch)
-        self._mem = mem = m.ServoMemory()
+        with _std_streams_with_fds():
+            return self._start(ctx)
+
+    def _start(self, ctx: Any) -> ServoLink:
+        self._mem = mem = m.ServoMemory()  # its resource tracker starts here, with our stderr
         parent_conn, child_conn = ctx.Pipe()
         self._conn = parent_conn
         settings = ServoSettings(self.profile.arm, self.profile.motion, self.profile.safety)

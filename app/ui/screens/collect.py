@@ -112,6 +112,10 @@ class CollectPane(Pane):
         if run is Select.NULL:
             self.app.notify("choose a run to resume first", severity="warning")
             return
+        self.resume_run(str(run))
+
+    def resume_run(self, run: str) -> None:
+        """Resume the collection in ``run`` (also the protective-stop dialog's Resume)."""
         self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, "", "", None, 0, str(run),
             on_vary=self.ask_vary, motion=True, describe=f"resume the collection in {run}",
