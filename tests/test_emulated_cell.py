@@ -60,7 +60,9 @@ def test_the_emulated_profile_is_a_real_cell_around_the_twin_cube():
     sim = load_profile("sim")
     for section in ("scene", "motion", "safety", "teach", "collect", "controller"):
         assert getattr(profile, section) == getattr(sim, section), f"[{section}] differs from the twin's"
-    assert dataclasses.replace(profile.arm, host=sim.arm.host) == sim.arm  # only the address differs
+    # only the address differs, and the servo loop runs in its own process as on the real cell
+    assert profile.arm.servo_process and not sim.arm.servo_process
+    assert dataclasses.replace(profile.arm, host=sim.arm.host, servo_process=False) == sim.arm
     for key in ("width_px", "height_px", "fps", "hfov_deg", "mount_offset_m", "mount_tilt_deg"):
         assert getattr(profile.camera, key) == getattr(sim.camera, key), f"camera.{key} differs"
 
