@@ -12,7 +12,15 @@ import time
 
 import numpy as np
 import pytest
-from ur_fixtures import REPO_ENV, REPO_ROOT, dashboard_command, emulator_lifetime, pid_alive, wait_gone
+from ur_fixtures import (
+    REPO_ENV,
+    REPO_ROOT,
+    dashboard_command,
+    emulator_lifetime,
+    pid_alive,
+    start_emulator,
+    wait_gone,
+)
 
 from app.cell_factory import guard_arm
 from app.config import load_profile
@@ -150,3 +158,30 @@ def test_a_servo_process_that_cannot_reach_the_robot_says_why():
     profile = _profile("127.0.0.254", connect_timeout_s=0.3)
     with pytest.raises(HardwareError, match=r"servo process could not start the arm.*127\.0\.0\.254"):
         ServoLink(profile).start()
+
+
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def test_a_lost_controller_reaches_the_parent_and_the_loop_does_not_spin():
+    emulator = start_emulator()
+    link = ServoLink(_profile(emulator.host)).start()
+    try:
+        pose = link.read_state().tcp_pose_in_base.copy()
+        link.servo_tcp(pose)
+        emulator.kill()  # the controller vanishes: a pulled plug
+        deadline = time.monotonic() + 5.0
+        with pytest.raises(HardwareError, match=r"(?i)connection|stalled|no new robot state"):
+            while time.monotonic() < deadline:
+                link.servo_tcp(pose)
+                link.wait_period()
+        assert link.pid is not None
+        before = _cpu_s(link.pid)
+        time.sleep(1.0)
+        assert _cpu_s(link.pid) - before < 0.5  # a faulted real-time loop sleeps, it does not spin
+    finally:
+        link.close()
+        emulator.close()

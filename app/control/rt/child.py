@@ -109,7 +109,11 @@ class ServoLoop:
             try:
                 self._cycle()
             except HardwareError as exc:
-                self._latch(str(exc), stop=True)
+                if self.latched != str(exc):
+                    self._latch(str(exc), stop=True)
+                time.sleep(
+                    self.period_s
+                )  # the cycle did not reach its wait: never spin at real-time priority
             end = time.monotonic()
             if self.cycle > 1:
                 self._time(end - last_end)
