@@ -185,3 +185,15 @@ def test_a_lost_controller_reaches_the_parent_and_the_loop_does_not_spin():
     finally:
         link.close()
         emulator.close()
+
+
+def test_a_listener_hears_every_cycle_of_the_servo_process_even_when_the_parent_reads_late(link, ur_emulator):
+    guard = guard_arm(link, _profile(ur_emulator.host))
+    heard: list = []
+    with guard.listening(heard.append):
+        guard.read_state()
+        time.sleep(0.05)  # the parent is late by 25 cycles
+        guard.read_state()
+    gaps = np.diff([s.timestamp_s for s in heard])
+    assert len(heard) >= 20 and np.all(gaps > 0)  # in order, none twice
+    assert gaps.max() < 4 * link.period_s, gaps.max()  # no cycle missed: the ring filled the gap

@@ -52,6 +52,7 @@ kind = "real"
 [arm]
 host = "{arm_host}"
 servo_process = true
+servo_heartbeat_timeout_s = 2.0  # a loaded test machine can starve the UI's loop for most of a second
 [gripper]
 host = "127.0.0.1"
 port = {gripper_port}

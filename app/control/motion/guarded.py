@@ -114,6 +114,7 @@ class GuardedArm(SafeArm):
         self.latch = StopLatch(arm, stop_event or threading.Event())
         super().__init__(self.latch, SafetyFilter(safety))
         self._listeners: tuple[Callable[[], StateListener | None], ...] = ()
+        self._last_heard_s: float | None = None  # the newest state the listeners heard
 
     # --- the stop latch ------------------------------------------------------------------------------
 
@@ -161,6 +162,7 @@ class GuardedArm(SafeArm):
         The guard holds it weakly (a bound method through ``WeakMethod``), so the one guard of a long
         session does not keep every trial's state ring alive: keep the listener's owner referenced."""
         self._listeners = (*self._live(), _weak(listener))
+        self._last_heard_s = None  # a new listener hears from the next read on, nothing older
 
     def remove_listener(self, listener: StateListener) -> None:
         self._listeners = tuple(r for r in self._live() if r() != listener)
@@ -176,10 +178,19 @@ class GuardedArm(SafeArm):
 
     def read_state(self) -> ArmState:
         state = super().read_state()
-        for ref in self._listeners:
-            listener = ref()
-            if listener is not None:
-                listener(state)
+        if not self._listeners:
+            return state
+        states = [state]
+        between = getattr(self.latch.inner, "states_between", None)
+        if between is not None and self._last_heard_s is not None:
+            # the servo process ran cycles this loop did not read: the listeners hear them too, in order
+            states = [*between(self._last_heard_s, state.timestamp_s), state]
+        self._last_heard_s = state.timestamp_s
+        for one in states:
+            for ref in self._listeners:
+                listener = ref()
+                if listener is not None:
+                    listener(one)
         return state
 
     def _live(self) -> tuple[Callable[[], StateListener | None], ...]:

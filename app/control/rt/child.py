@@ -100,6 +100,7 @@ class ServoLoop:
         self.closing = False
         self.worst_s: dict[str, float] = {}
         self.last_cmd = np.zeros(m.COMMAND_SIZE)
+        self.published = 0  # states published (the history ring's count)
 
     # --- the cycle -----------------------------------------------------------------------------------
 
@@ -248,6 +249,8 @@ class ServoLoop:
         ]  # fmt: skip
         if stop_cycle:
             values.append((m.S_STOP_CYCLE, float(self.cycle)))
+        values += m.history_values(self.published, m.state_values(state))
+        self.published += 1
         self.mem.state.write(values)
 
     def _time(self, cycle_s: float) -> None:

@@ -163,6 +163,11 @@ class ServoLink:
         self._raise_if_dead()
         return m.state_of(block)
 
+    def states_between(self, after_s: float, before_s: float) -> list[ArmState]:
+        """The child's states stamped strictly between the two times, oldest first (at most the last
+        ``shared.HISTORY`` cycles): what a reader that came late missed."""
+        return m.history_states(self._memory().state.read(), after_s, before_s)
+
     def servo_tcp(self, tcp_pose_in_base: np.ndarray) -> None:
         mem = self._memory()
         self._raise_new_fault(mem)

@@ -29,7 +29,13 @@ S_ROBOT_MODE, S_SAFETY, S_PROGRAM, S_CONNECTED = 21, 22, 23, 24
 S_FAULTS, S_STREAMING, S_STOPS_DONE, S_STOP_CYCLE = 25, 26, 27, 28
 S_LATE_1MS, S_LATE_5MS, S_MAX_LATE, S_REALTIME = 29, 30, 31, 32
 S_BRAKES, S_READY = 33, 34
-STATE_SIZE = 35
+# the last HISTORY published states (a ring), so that a parent that read late still sees every cycle's
+# state in order (the collection labels frames by interpolating between them)
+STATE_FIELDS = slice(S_TIME, S_CONNECTED + 1)  # one state: time .. connected
+ENTRY = S_CONNECTED + 1 - S_TIME
+S_HISTORY_COUNT, S_HISTORY = 35, 36
+HISTORY = 64  # 128 ms at 500 Hz
+STATE_SIZE = S_HISTORY + HISTORY * ENTRY
 FAULT_TEXT_BYTES = 1024
 
 # every name the drivers report (twin and UR), as codes; an unknown name crosses as "UNKNOWN"
@@ -131,6 +137,31 @@ def state_values(state: ArmState) -> Values:
         (S_PROGRAM, float(state.program_running)),
         (S_CONNECTED, float(state.connected)),
     ]
+
+
+def history_values(block_count: float, values: Values) -> Values:
+    """The ring entry for ``values`` (a published state), written in the same seqlock write."""
+    entry = np.zeros(ENTRY)
+    for key, value in values:
+        if isinstance(key, int) and STATE_FIELDS.start <= key < STATE_FIELDS.stop:
+            entry[key - S_TIME] = value
+        elif isinstance(key, slice) and STATE_FIELDS.start <= key.start < STATE_FIELDS.stop:
+            entry[key.start - S_TIME : key.stop - S_TIME] = value
+    start = S_HISTORY + (int(block_count) % HISTORY) * ENTRY
+    return [(slice(start, start + ENTRY), entry), (S_HISTORY_COUNT, block_count + 1.0)]
+
+
+def history_states(block: np.ndarray, after_s: float, before_s: float) -> list[ArmState]:
+    """The ring's states with ``after_s < timestamp < before_s``, oldest first."""
+    entries = block[S_HISTORY:].reshape(HISTORY, ENTRY)
+    times = entries[:, 0]
+    picked = np.flatnonzero((times > after_s) & (times < before_s))
+    states = []
+    for i in picked[np.argsort(times[picked])]:
+        one = np.zeros(STATE_SIZE)
+        one[STATE_FIELDS] = entries[i]
+        states.append(state_of(one))
+    return states
 
 
 def state_of(block: np.ndarray) -> ArmState:
