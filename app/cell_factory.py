@@ -82,21 +82,29 @@ class OpenedCell(Cell):
         return self.arm
 
 
-def guard_arm(arm: Arm, profile: Profile, stop_event: threading.Event | None = None) -> GuardedArm:
+GuardType = Callable[..., GuardedArm]  # (arm, safety, stop_event) -> the guard: GuardedArm or a subclass
+
+
+def guard_arm(
+    arm: Arm, profile: Profile, stop_event: threading.Event | None = None, guard_type: GuardType | None = None
+) -> GuardedArm:
     """The one guarded arm of a cell: ``arm`` behind the stop latch (``stop_event``, a new one if None)
-    and the profile's safety filter."""
+    and the profile's safety filter. ``guard_type``: a subclass that also records (the dry runs')."""
     if isinstance(arm, GuardedArm):
         raise ConfigError("this arm is guarded already: pass the driver, not the guard")
+    if guard_type is not None:
+        return guard_type(arm, profile.safety, stop_event)
     return GuardedArm(arm, profile.safety, stop_event)
 
 
 def guard_cell(
-    cell: Cell | TwinCell, profile: Profile, stop_event: threading.Event | None = None
-) -> OpenedCell:
+    cell: Cell | TwinCell, profile: Profile, stop_event: threading.Event | None = None,
+    guard_type: GuardType | None = None,
+) -> OpenedCell:  # fmt: skip
     """``cell``'s devices with its arm guarded (a cell built by hand: the twin of a test, the TUI's)."""
     twin = cell.truth if cell.kind == "sim" else None
     return OpenedCell(
-        arm=guard_arm(cell.arm, profile, stop_event), gripper=cell.gripper, camera=cell.camera,
+        arm=guard_arm(cell.arm, profile, stop_event, guard_type), gripper=cell.gripper, camera=cell.camera,
         clock=cell.clock, kind=cell.kind, truth=cell.truth, twin=twin,
     )  # fmt: skip
 

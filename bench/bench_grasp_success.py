@@ -2,12 +2,14 @@
 
     python bench/bench_grasp_success.py [--objects cube] [--conditions bench-near,sim,bench-paper]
         [--baselines blind,coarse,refine,fused] [--n 50] [--yaw-range 0] [--rot] [--seed 0]
-        [--models-root models]
+        [--models-root models] [--workers N] [--ray-address ADDR]
 
 A condition is a profile (``profiles/bench-*.toml``; ``sim`` is the default trial protocol, the paper's).
 Each (object, condition, baseline) is a batch of ``--n`` trials with the object's models of the store
 and the demo's recipe (the shipped models'). Trial i draws its start, its placement and its scene from
-(seed, i) alone, so every baseline of a condition meets the same placements. Baselines:
+(seed, i) alone, so every baseline of a condition meets the same placements. ``--workers N`` runs each
+batch on N Ray workers, every trial on a fresh twin (the same outcomes at any N, though not those of one
+process, where trial i starts where trial i-1 left the arm). Baselines:
 
 - ``blind``: no camera, no model: grasp at the taught P0. It should fail; a condition it passes measures
   the gripper, not vision. A condition counts as informative only where blind grasps <= 30 %.
@@ -31,6 +33,7 @@ from pathlib import Path
 from common import PAPER_SUCCESS, bench_profile, machine_line, twin_p0
 
 from app.control.trials.runner import TrialOptions
+from app.scale import ScaleOptions
 from app.workflows.paths import Paths
 from app.workflows.trials import StageFamilies, run_trials
 
@@ -44,8 +47,9 @@ INFORMATIVE_BLIND_RATE = 0.30
 
 
 def batch(
-    obj: str, condition: str, baseline: str, n: int, yaw: float, seed: int, logs: Path, models: str, rot: bool
-) -> dict:
+    obj: str, condition: str, baseline: str, n: int, yaw: float, seed: int, logs: Path, models: str,
+    rot: bool, scale: ScaleOptions | None = None,
+) -> dict:  # fmt: skip
     profile = bench_profile(obj, profile_name=condition, with_yaw=rot)
     data_root = Path(tempfile.mkdtemp(prefix="bench-p0-"))
     twin_p0(profile, obj, data_root)
@@ -55,7 +59,8 @@ def batch(
     t0 = time.monotonic()
     paths = Paths(data_root, Path(models), logs)
     families = StageFamilies.of(profile.controller)
-    s = run_trials(profile, paths, obj, options, families=families, log_path=logs / f"{tag}.jsonl").summary
+    log_path = logs / f"{tag}.jsonl"
+    s = run_trials(profile, paths, obj, options, families=families, log_path=log_path, scale=scale).summary
     s["wall_s"] = round(time.monotonic() - t0, 1)
     s["tag"] = tag
     print(
@@ -101,7 +106,10 @@ def main() -> None:
     parser.add_argument("--models-root", default="models")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rot", action="store_true", help="servo with the cone-rot / planar-rot models")
+    parser.add_argument("--workers", type=int, default=None, help="Ray workers (default: one process)")
+    parser.add_argument("--ray-address", default=None, help="join this Ray cluster (default: a local Ray)")
     args = parser.parse_args()
+    scale = ScaleOptions.of(args.workers, args.ray_address)
     baselines = args.baselines.split(",")
     unknown = sorted(set(baselines) - set(BASELINES))
     if unknown:
@@ -111,7 +119,7 @@ def main() -> None:
     objects, conditions = args.objects.split(","), args.conditions.split(",")
     table = {
         (o, c): {
-            b: batch(o, c, b, args.n, args.yaw_range, args.seed, logs, args.models_root, args.rot)
+            b: batch(o, c, b, args.n, args.yaw_range, args.seed, logs, args.models_root, args.rot, scale)
             for b in baselines
         }
         for o in objects

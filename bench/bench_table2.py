@@ -2,7 +2,7 @@
 
     python bench/bench_table2.py [--models-root models] [--samples 400] [--train-dataset DIR]
                                  [--repeats 300] [--only FAMILY[,FAMILY]] [--held-out-root DIR]
-                                 [--held-out-set A|B|R[,...]]
+                                 [--held-out-set A|B|R[,...]] [--workers N] [--ray-address ADDR]
 
 - held-out error: for every model of the store, a fresh dataset of its family collected on paths the
   model never saw (other zig-zag rows and yaw sweep, other cone start grid, heights and yaws, another
@@ -11,6 +11,8 @@
   and noise), so its rows beside A's show what a scene the model never saw costs. Then
   ``app.learn.evaluate.evaluate_dirs``: translation (mm) and rotation (rad, the paper's sum
   over the three axes) errors, and the accuracy (t < 5 mm and r < 5 deg).
+- ``--workers N``: the held-out sets are collected in shards on N Ray workers and scored there
+  (app/scale); such a set is the same at any N but not the one-process set of the same seed.
 - training time (``--train-dataset``, e.g. the demo's 2,750-sample cone run): the profile's own
   ``[train]`` recipe (64 x 64, Adam 1e-4 halved on plateau) run to its early stop; wall time, epochs,
   seconds per epoch and the validation figures of the best epoch.
@@ -39,6 +41,9 @@ from app.learn.evaluate import evaluate_dirs
 from app.learn.inference import PoseCorrector
 from app.learn.store import ModelStore, load_model
 from app.learn.train import train_from_dirs
+from app.scale import ScaleOptions
+from app.scale.collect_shards import collect_sharded
+from app.scale.engine import Engine, start_worker
 from app.workflows.dataset_runs import collection_profile, open_writer, render_size_px
 
 # paths that avoid the training ones (demo: side 0.05, rows 5, grid 3, 3 heights, start yaws drawn in 5
@@ -68,11 +73,19 @@ PAPER = (
 )
 
 
-def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: str = "A") -> Path:
-    """Collect (or, when ``root`` already holds it, reuse) the held-out set of one object x family."""
+def held_out_dataset(
+    obj: str, family: str, n: int, root: Path, held_out_set: str = "A", engine: Engine | None = None
+) -> Path:
+    """Collect (or, when ``root`` already holds it, reuse) the held-out set of one object x family;
+    with ``engine``, in shards on its workers (the same set at any worker count, not the one-process one)."""
     out = root / obj / family
     if (out / "meta.json").is_file():  # the collection is seeded: the same arguments give the same set
         meta = read_meta(out)
+        if ("shards" in meta) != (engine is not None):
+            raise SystemExit(
+                f"{out} was collected {'on workers' if 'shards' in meta else 'in one process'}, a different "
+                "set: give the same --workers choice, or another --held-out-root"
+            )
         if meta.get("end_time") and meta.get("requested_samples") == n:
             return out
         raise SystemExit(
@@ -87,13 +100,36 @@ def held_out_dataset(obj: str, family: str, n: int, root: Path, held_out_set: st
     p0 = twin_p0(profile, obj)
     cprofile = collection_profile(profile)
     writer = open_writer(cprofile, p0, family, n, seed, out, root / "data", "sim")
-    cell = open_cell(cprofile, render_size_px(cprofile))
     try:
-        collect(cell, cprofile, p0, family, n, writer, None, threading.Event())
+        if engine is None:
+            cell = open_cell(cprofile, render_size_px(cprofile))
+            try:
+                collect(cell, cprofile, p0, family, n, writer, None, threading.Event())
+            finally:
+                cell.close()
+        else:
+            collect_sharded(engine, cprofile, p0, family, n, writer, ScaleOptions(engine.workers))
     finally:
-        cell.close()
         writer.close(end=True)
     return out
+
+
+def evaluate_task(model_dir: str, dataset: str, board: object, unit: int) -> dict:
+    """One (model, held-out set) score, in a worker."""
+    start_worker()
+    return evaluate_dirs(model_dir, [dataset])
+
+
+def score(pairs: list[tuple[str, Path]], engine: Engine | None) -> list[dict]:
+    """``evaluate_dirs`` of every (model, dataset) pair, in order; with ``engine`` on its workers."""
+    if engine is None:
+        return [evaluate_dirs(model, [ds]) for model, ds in pairs]
+    pool, reports = engine.pool(evaluate_task, "held-out score"), {}
+    for unit, (model, ds) in enumerate(pairs):
+        pool.submit(unit, model, str(ds))
+    while len(pool):
+        reports.update(pool.finished())
+    return [reports[unit] for unit in range(len(pairs))]
 
 
 def latency(model_dir: Path, repeats: int) -> dict | None:
@@ -145,7 +181,11 @@ def main() -> None:
         default="A",
         help=f"which sets, comma-separated, of {', '.join(sorted(HELD_OUT_SETS))}",
     )
+    parser.add_argument("--workers", type=int, default=None, help="Ray workers (default: one process)")
+    parser.add_argument("--ray-address", default=None, help="join this Ray cluster (default: a local Ray)")
     args = parser.parse_args()
+    scale = ScaleOptions.of(args.workers, args.ray_address)
+    engine = None if scale is None else Engine(scale)
     work = Path(tempfile.mkdtemp(prefix="bench-table2-"))
     held_out_root = Path(args.held_out_root) if args.held_out_root else work / "held_out"
     sets = args.held_out_set.split(",")
@@ -157,11 +197,13 @@ def main() -> None:
     only = {f for f in args.only.split(",") if f}
     models = [m for m in ModelStore(args.models_root).list_models() if not only or m["family"] in only]
     rows = []
-    for m, held_out_set in ((m, s) for m in models for s in sets):
-        ds = held_out_dataset(
-            m["object"], m["family"], args.samples, held_out_root / held_out_set, held_out_set
-        )
-        report = evaluate_dirs(m["path"], [ds])
+    jobs = [(m, held_out_set) for m in models for held_out_set in sets]
+    held_out = [
+        held_out_dataset(m["object"], m["family"], args.samples, held_out_root / name, name, engine)
+        for m, name in jobs
+    ]
+    reports = score([(m["path"], ds) for (m, _), ds in zip(jobs, held_out, strict=True)], engine)
+    for (m, held_out_set), report in zip(jobs, reports, strict=True):
         rows.append(
             {
                 "set": held_out_set,
@@ -208,6 +250,8 @@ def main() -> None:
             f"{timing['latency']['p50_ms']:.2f} / {timing['latency']['p99_ms']:.2f} ms"
         )
     print(json.dumps({"rows": rows, "training": timing}))
+    if engine is not None:
+        engine.close()
 
 
 if __name__ == "__main__":

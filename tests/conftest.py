@@ -21,6 +21,7 @@ SLOW_MODULES = frozenset(
         "test_rg6_emulator", "test_trials_cli", "test_tui_cell_teach", "test_tui_collect",
         "test_tui_collect_vary", "test_tui_forms", "test_tui_keys", "test_tui_real", "test_tui_stop",
         "test_tui_train", "test_tui_trials", "test_ur_driver", "test_ur_faults", "test_ur_rtde_client",
+        "test_servo_process", "test_tui_recovery", "test_scale_ray",
     }
 )  # fmt: skip
 

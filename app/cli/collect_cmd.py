@@ -9,6 +9,8 @@ seconds, rate). Ctrl-C brakes the arm to rest and leaves the dataset resumable (
 ``--vary-every N`` (``collect.vary_every_segments``) pauses every N segments with the arm at rest and asks
 on stderr for the lighting or the clutter to be changed: Enter goes on, ``q`` + Enter (or end of input)
 stops, resumable (exit code 130). It needs a terminal on stdin; a resume keeps the run's setting.
+``--workers N`` collects on the twin in shards on N Ray workers (``--ray-address ADDR``: on a cluster),
+merged into one dataset, the same at any N (README, "Scaling out"); resume such a run with --workers.
 ``--twin`` dry-runs a real profile's collection on the twin (use a small --samples): see dry_run.json and
 dry_run_paths.png under DATA_ROOT/dry_runs/.
 """
@@ -30,6 +32,7 @@ from app.cli.output import add_common, add_twin_flag, emit
 from app.config import load_profile
 from app.control.collection import FAMILIES, CollectProgress, VaryPrompt
 from app.errors import ConfigError
+from app.scale import SHARD_SEGMENTS, ScaleOptions, ScaleProgress
 from app.workflows.collect import collect_dataset, resume_settings, with_vary_every
 from app.workflows.dry_run_jobs import dry_run_collect
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
@@ -80,8 +83,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "size the square",
     )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
+    add_scale_flags(parser, "collect the run in shards of segments, each on its own twin")
+    parser.add_argument(
+        "--shard-segments", type=int, default=None, metavar="S",
+        help=f"with --workers: segments per shard of a new run (default {SHARD_SEGMENTS}; a resume keeps "
+        "the run's); smaller shards spread a small collection over more workers",
+    )  # fmt: skip
     add_twin_flag(parser)
     parser.set_defaults(func=run)
+
+
+def add_scale_flags(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--workers N`` / ``--ray-address ADDR``: the job on Ray workers (app/scale)."""
+    parser.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help=f"{what}, on N Ray workers (a local Ray unless --ray-address); the result is the same at "
+        "any N (default: one process, no Ray)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--ray-address", default=None, metavar="ADDR",
+        help="join this Ray cluster (host:port of its head) instead of starting a local one; without "
+        "--workers, one worker per CPU of the cluster",
+    )  # fmt: skip
+
+
+def scale_options(args: argparse.Namespace) -> ScaleOptions | None:
+    shard = getattr(args, "shard_segments", None)
+    scale = ScaleOptions.of(getattr(args, "workers", None), getattr(args, "ray_address", None), shard)
+    if scale is None and shard is not None:
+        raise ConfigError("--shard-segments sizes the shards of --workers: give --workers N as well")
+    return scale
 
 
 class ProgressBar:
@@ -91,6 +122,11 @@ class ProgressBar:
         self.stream = sys.stderr if stream is None else stream  # bound at call time, not import time
         self.tty = self.stream.isatty()
         self._last_line_s = 0.0
+        self._workers = ""
+
+    def workers(self, p: ScaleProgress) -> None:
+        """The workers' share of the line (``on_scale``): the one bar shows every worker's samples."""
+        self._workers = f" | {len(p.running)}/{p.workers} workers busy, {p.done} shards merged"
 
     def __call__(self, p: CollectProgress) -> None:
         now = time.monotonic()
@@ -102,7 +138,7 @@ class ProgressBar:
         eta = "--" if p.eta_s is None else f"{p.eta_s:.0f}s"
         line = (
             f"[{'#' * filled}{'.' * (width - filled)}] {p.samples}/{p.target} samples "
-            f"{p.rate_sps:.1f}/s ETA {eta} segment {p.segment_id}"
+            f"{p.rate_sps:.1f}/s ETA {eta} segment {p.segment_id}{self._workers}"
         )
         self.stream.write(("\r" + line) if self.tty else line + "\n")
         self.stream.flush()
@@ -246,6 +282,8 @@ def run_twin(args: argparse.Namespace) -> int:
     """``--twin``: the collection's dry run on the twin of the profile (a new run: no resume)."""
     if args.resume or not (args.object and args.family):
         raise ConfigError("collect --twin needs --object and --family (a dry run never resumes a run)")
+    if scale_options(args) is not None:
+        raise ConfigError("collect --twin dry-runs in one process: leave out --workers / --ray-address")
     if args.samples is not None and args.samples < 1:
         raise ConfigError(f"--samples {args.samples} must be at least 1")
     stop = threading.Event()
@@ -283,7 +321,8 @@ def run(args: argparse.Namespace) -> int:
     profile = vary_profile(args, load_profile(profile_arg), resumed.vary_every if args.resume else None)
     stop = threading.Event()
     bar = ProgressBar()
-    on_vary = TerminalPrompt(stop) if profile.collect.vary_every_segments > 0 else None
+    scale = scale_options(args)
+    on_vary = TerminalPrompt(stop) if profile.collect.vary_every_segments > 0 and scale is None else None
     try:
         with sigint_sets(stop):
             outcome = collect_dataset(
@@ -291,6 +330,7 @@ def run(args: argparse.Namespace) -> int:
                 samples=args.samples, seed=0 if args.seed is None else args.seed, out=args.out,
                 resume_dir=args.resume, cancel=stop, progress=bar, profile_arg=profile_arg,
                 on_vary=on_vary, derive=args.derive_region, residual_log=args.residuals_from,
+                scale=scale, on_scale=bar.workers,
             )  # fmt: skip
     finally:
         bar.done()
@@ -306,7 +346,8 @@ def run(args: argparse.Namespace) -> int:
     if outcome.region is not None:
         summary["region"] = outcome.region
     if not result.complete:
-        summary["resume"] = f"python -m app collect --resume {folder}"
+        again = "" if scale is None else f" --workers {scale.workers or 1}"
+        summary["resume"] = f"python -m app collect --resume {folder}{again}"
     human = ("" if outcome.region is None else f"region: {outcome.region}\n") + (
         f"{result.samples}/{n} samples in {folder} ({result.added} new in {result.seconds:.1f} s, "
         f"{result.rate_sps:.1f}/s)" + ("" if result.complete else f"; continue with: {summary['resume']}")

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.cli.collect_cmd import sigint_sets
+from app.cli.collect_cmd import add_scale_flags, scale_options, sigint_sets
 from app.cli.output import add_common, emit
 from app.config import load_profile
 
@@ -46,6 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--install-models", action="store_true", help="copy the trained models into --models-root"
     )
     parser.add_argument("--models-root", default="models", help="where --install-models puts them")
+    add_scale_flags(parser, "collect both datasets in shards, each on its own twin")
     parser.set_defaults(profile="bench-paper")  # the paper's protocol in a cell's look: blind fails there
     parser.add_argument("--preset", default=None, help=argparse.SUPPRESS)  # "tiny": the test's size
     parser.add_argument("--trials", type=int, default=None, help=argparse.SUPPRESS)
@@ -140,6 +141,13 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     with sigint_sets(stop):
         summary = run_demo(
-            profile, out, sizes, _say, stop, args.models_root if args.install_models else None, condition
+            profile,
+            out,
+            sizes,
+            _say,
+            stop,
+            args.models_root if args.install_models else None,
+            condition,
+            scale_options(args),
         )
     return emit(args, summary, _human(summary))

@@ -10,7 +10,8 @@ with the predicted and the true corrections drawn (LOG_STEM-TRIAL_ID.failure.png
 summary (trials, successes, success_rate, ci95, planar errors after coarse and after refine, the sheets)
 is one JSON object on stdout. Ctrl-C stops after braking the arm. ``--twin`` dry-runs a real profile's
 trials on the twin (its saved P0; models from --models-root, or --blind for none): see dry_run.json and
-dry_run_paths.png under DATA_ROOT/dry_runs/.
+dry_run_paths.png under DATA_ROOT/dry_runs/. ``--workers N`` runs the trials on N Ray workers, each
+trial on a new twin (the same outcomes at any N), logged in trial order (``--ray-address ADDR``: a cluster).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import sys
 import threading
 from pathlib import Path
 
-from app.cli.collect_cmd import EXIT_INTERRUPTED, sigint_sets
+from app.cli.collect_cmd import EXIT_INTERRUPTED, add_scale_flags, scale_options, sigint_sets
 from app.cli.output import add_common, add_twin_flag, emit
 from app.config import load_profile
 from app.config.schema import Profile
@@ -71,6 +72,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--data-root", default=str(DEFAULT_DATA_ROOT), help="data folder (default ./data)")
     parser.add_argument("--models-root", default="models", help="model store root (default ./models)")
+    add_scale_flags(parser, "run the trials, each on its own twin")
     add_twin_flag(parser)
     parser.set_defaults(func=run)
 
@@ -112,7 +114,10 @@ def run(args: argparse.Namespace) -> int:
     log_path = Path(args.log) if args.log else None
     paths = Paths.of(profile, args.data_root, args.models_root)
     cancel = threading.Event()
+    scale = scale_options(args)
     if args.twin:
+        if scale is not None:
+            raise ConfigError("trials --twin dry-runs in one process: leave out --workers / --ray-address")
         with sigint_sets(cancel):
             dry = dry_run_trials(
                 profile,
@@ -128,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         # on the twin a fresh clone has no P0 yet: the workflow teaches it from the object first
         outcome = run_trials(
             profile, paths, args.object, options, families=families, log_path=log_path, cancel=cancel,
-            progress=_progress_line, profile_arg=args.profile,
+            progress=_progress_line, profile_arg=args.profile, scale=scale,
         )  # fmt: skip
     result = {
         "ok": not outcome.cancelled,

@@ -39,7 +39,7 @@ from app.dataset.format import (
     write_file_atomic,
     write_json_atomic,
 )
-from app.dataset.imageproc import STORAGE_SIZE, encode_png, to_storage
+from app.dataset.imageproc import STORAGE_SIZE, encode_png, png_size, to_storage
 from app.dataset.reader import parse_labels
 from app.errors import DatasetError
 
@@ -161,9 +161,31 @@ class DatasetWriter:
         """Store one sample: the image at the storage size and its label row. Returns its index."""
         if self.closed:
             raise DatasetError(f"{self.dir}: the writer is closed; resume the dataset to add samples")
-        index = self._next_index
-        row = build_label_row(index, label)
-        png = encode_png(to_storage(image_rgb, self._storage_size))
+        row = build_label_row(self._next_index, label)
+        return self._store(row, encode_png(to_storage(image_rgb, self._storage_size)))
+
+    def append_png(self, png: bytes, label: Mapping[str, Any]) -> int:
+        """Store one sample whose image is already a PNG at the storage size (a shard collected by a
+        worker, merged here); the label's ``index`` and ``image`` are the writer's, not the shard's."""
+        if self.closed:
+            raise DatasetError(f"{self.dir}: the writer is closed; resume the dataset to add samples")
+        size = png_size(png)
+        if size != self._storage_size:
+            raise DatasetError(
+                f"{self.dir}: a merged image is {size} px, the dataset stores {self._storage_size}: the "
+                "shard was collected with another storage size; collect it again with this dataset's meta"
+            )
+        fields = {k: v for k, v in label.items() if k not in ("index", "image")}
+        return self._store(build_label_row(self._next_index, fields), png)
+
+    def save_meta(self) -> None:
+        """Write ``self.meta`` now (atomically), not only at close: for what a resume must find even
+        after a kill (a sharded run's shard size)."""
+        if not self.closed:
+            write_json_atomic(self.dir / META_FILE, self.meta)
+
+    def _store(self, row: dict[str, Any], png: bytes) -> int:
+        index = row["index"]
         final = self.dir / row["image"]
         try:
             write_file_atomic(final, png, durable=False)

@@ -30,6 +30,7 @@ from app.control.collection import (
 )
 from app.errors import ConfigError
 from app.hw.contracts import Cell
+from app.scale import ScaleOptions, ScaleProgress
 from app.workflows.cells import cell_for, require_shown_object
 from app.workflows.dataset_runs import (
     collection_profile,
@@ -124,6 +125,7 @@ def collect_dataset(
     progress: Callable[[CollectProgress], None] | None = None, profile_arg: str = "sim",
     on_writer: Callable[[Path], None] | None = None, on_vary: VaryCallback | None = None,
     derive: bool | None = None, residual_log: str | os.PathLike | None = None,
+    scale: ScaleOptions | None = None, on_scale: Callable[[ScaleProgress], None] | None = None,
 ) -> CollectOutcome:  # fmt: skip
     """Collect ``samples`` (default: the family's) around the P0 of ``object_name``.
 
@@ -135,8 +137,12 @@ def collect_dataset(
     ``derive`` (default ``collect.derive_region``): size the family's region from the trial condition
     (``app.workflows.regions``; ``residual_log``: a trial log whose coarse errors size the planar
     families); the outcome's ``region`` says what was derived and why. A resumed run keeps its region.
+    ``scale`` (``--workers`` / ``--ray-address``): collect in shards on Ray workers, each on its own
+    twin (:mod:`app.scale.collect_shards`; ``on_scale`` hears the workers); a run collected so is
+    resumed so, and one collected in one process without it.
     """
     if resume_dir is not None:
+        check_resume_sharding(Path(resume_dir), scale)
         resumed = resume_settings(resume_dir)
         object_name, family = resumed.object_name, resumed.family
         samples = samples or resumed.samples
@@ -146,6 +152,8 @@ def collect_dataset(
     n = int(samples or family_config(profile.collect, family).samples)
     if n < 1:
         raise ConfigError(f"samples {n} must be at least 1")
+    if scale is not None:
+        check_scalable(profile, cell)
     check_vary(profile, on_vary)
     stop = cancel or threading.Event()
     if cell is not None:
@@ -178,10 +186,62 @@ def collect_dataset(
     try:
         if on_writer is not None:
             on_writer(Path(writer.dir))
-        with cell_for(profile, cell, render_size_px(profile), stop) as c:
-            result = collect(c, profile, p0, family, n, writer, progress, stop, on_vary)
+        if scale is None:
+            with cell_for(profile, cell, render_size_px(profile), stop) as c:
+                result = collect(c, profile, p0, family, n, writer, progress, stop, on_vary)
+        else:
+            result = collect_on_workers(profile, p0, family, n, writer, scale, progress, stop, on_scale)
     finally:
         writer.close(end=writer.count >= n)
     return CollectOutcome(
         result, Path(writer.dir), n, object_name, family, None if region is None else region.why
     )
+
+
+def check_scalable(profile: Profile, cell: Cell | None) -> None:
+    """Workers collect on twins of their own, without anyone to vary the scene: refuse what needs more."""
+    if profile.kind != "sim":
+        raise ConfigError(
+            f"--workers / --ray-address collect on twins, and profile {profile.name!r} is a real cell "
+            "(one arm cannot be in several places): collect without them"
+        )
+    if cell is not None:
+        raise ConfigError("a collection on workers opens its own twins: pass no cell (or no workers)")
+    every = profile.collect.vary_every_segments
+    if every > 0:
+        raise ConfigError(
+            f"collect.vary_every_segments = {every} pauses for an operator, which workers cannot: pass "
+            '--vary-every 0 (on the twin, [randomize] per = "segment" varies the scene instead)'
+        )
+
+
+def check_resume_sharding(run_dir: Path, scale: ScaleOptions | None) -> None:
+    """A run collected in shards continues in shards (its next samples are a shard's), and a run of one
+    process in one process (its next samples continue the single twin's path)."""
+    from app.scale.collect_shards import shard_segments
+
+    segments = shard_segments(read_run_meta(run_dir))
+    if scale is None and segments is not None:
+        raise ConfigError(
+            f"{run_dir} was collected on workers in shards of {segments} segments: resume it with "
+            "--workers N (any N gives the same dataset)"
+        )
+    if scale is not None and segments is None:
+        raise ConfigError(
+            f"{run_dir} was collected in one process: resume it without --workers / --ray-address"
+        )
+
+
+def collect_on_workers(
+    profile: Profile, p0: Any, family: str, n: int, writer: Any, scale: ScaleOptions,
+    progress: Callable[[CollectProgress], None] | None, stop: threading.Event,
+    on_scale: Callable[[ScaleProgress], None] | None,
+) -> CollectResult:  # fmt: skip
+    from app.scale.collect_shards import collect_sharded
+    from app.scale.engine import Engine
+
+    engine = Engine(scale)
+    try:
+        return collect_sharded(engine, profile, p0, family, n, writer, scale, progress, stop, on_scale)
+    finally:
+        engine.close()

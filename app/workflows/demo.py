@@ -32,6 +32,7 @@ from app.control.collection import FAMILY_FIELDS
 from app.control.p0 import P0
 from app.control.trials import TrialOptions
 from app.errors import ConfigError
+from app.scale import ScaleOptions
 from app.workflows.collect import collect_dataset
 from app.workflows.demo_plots import plot_convergence, stage_offsets_mm
 from app.workflows.p0_store import p0_path
@@ -145,8 +146,12 @@ def trial_profile(profile: Profile, condition: Profile) -> Profile:
     )
 
 
-def _collect(profile: Profile, paths: Paths, family: str, n: int, out: Path, stop: threading.Event) -> dict:
-    outcome = collect_dataset(profile, paths, profile.scene.object, family, samples=n, out=out, cancel=stop)
+def _collect(
+    profile: Profile, paths: Paths, family: str, n: int, out: Path, stop: threading.Event,
+    scale: ScaleOptions | None = None,
+) -> dict:  # fmt: skip
+    obj = profile.scene.object
+    outcome = collect_dataset(profile, paths, obj, family, samples=n, out=out, cancel=stop, scale=scale)
     result = outcome.result
     if not result.complete:
         raise ConfigError(f"collecting {family} stopped at {result.samples}/{n} samples (stopped by request)")
@@ -193,10 +198,11 @@ def run_demo(
     stop_event: threading.Event | None = None,
     install_models_root: Path | str | None = None,
     condition: Profile | None = None,
+    scale: ScaleOptions | None = None,
 ) -> dict[str, Any]:
     """Run the whole pipeline into ``out_dir``; returns the summary (every path it lists exists).
     ``condition``: the profile the demo's was made from (:func:`demo_profile`); the trials show its
-    scenes (:func:`trial_profile`)."""
+    scenes (:func:`trial_profile`). ``scale``: the collections on Ray workers (``--workers``)."""
     say = progress or (lambda text: log.info("%s", text))
     stop = stop_event or threading.Event()
     out = Path(out_dir)
@@ -222,7 +228,8 @@ def run_demo(
         n = sizes.samples(family)
         say(f"collect {family}: {n} samples")
         ds = out / "datasets" / obj / family
-        datasets[family] = step(f"collect_{family}", partial(_collect, profile, paths, family, n, ds, stop))
+        collect_it = partial(_collect, profile, paths, family, n, ds, stop, scale)
+        datasets[family] = step(f"collect_{family}", collect_it)
     for family in families:
         say(f"train {family}: up to {profile.train.epochs} epochs")
         ds = out / "datasets" / obj / family

@@ -8,6 +8,7 @@ arm), but its guard is a :class:`RecordingGuard`, so the workflows run unchanged
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from app.cell_factory import OpenedCell
+from app.cell_factory import OpenedCell, guard_cell
 from app.config.schema import Profile
 from app.control.motion import GuardedArm
 from app.errors import PlanningError, SafetyError
@@ -128,16 +129,7 @@ def recorded_cell(
     twin = build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
     rec = Recording()
     twin.physics.add_hooks(after=PeriodProbe(twin.physics, rec))
-    guard = RecordingGuard(twin.arm, profile.safety, cancel, rec)
-    cell = OpenedCell(
-        arm=guard,
-        gripper=twin.gripper,
-        camera=twin.camera,
-        clock=twin.clock,
-        kind="sim",
-        truth=twin,
-        twin=twin,
-    )
+    cell = guard_cell(twin, profile, cancel, guard_type=functools.partial(RecordingGuard, rec=rec))
     rec.start_s = float(twin.clock.now())
     try:
         yield cell, rec

@@ -27,7 +27,9 @@ from app.control.trials import (
 )
 from app.control.trials.log import records_csv, summary_markdown
 from app.dataset.format import write_file_atomic
+from app.errors import ConfigError
 from app.hw.contracts import Cell
+from app.scale import ScaleOptions, ScaleProgress
 from app.workflows.cells import cell_for, require_shown_object
 from app.workflows.dataset_runs import render_size_px
 from app.workflows.paths import Paths
@@ -100,17 +102,23 @@ def run_trials(
     cancel: threading.Event | None = None, progress: Callable[[TrialProgress], None] | None = None,
     on_stage: Callable[[str, StageRecord | None], None] | None = None,
     on_prediction: Callable[[PredictionEvent], None] | None = None, confirm: Any = None,
-    profile_arg: str = "sim", title: str = "",
+    profile_arg: str = "sim", title: str = "", scale: ScaleOptions | None = None,
+    on_scale: Callable[[ScaleProgress], None] | None = None,
 ) -> TrialsOutcome:  # fmt: skip
     """``options.n`` trials on ``cell`` (or a cell of the profile opened for the batch).
 
     On the twin a missing P0 is taught from the object first. ``progress`` hears each finished trial,
-    ``on_stage`` / ``on_prediction`` the live stage and each prediction (the TUI's view)."""
+    ``on_stage`` / ``on_prediction`` the live stage and each prediction (the TUI's view).
+    ``scale`` (``--workers`` / ``--ray-address``): the trials on Ray workers, each on a new twin
+    (:mod:`app.scale.trial_batches`), logged in trial order; ``on_scale`` hears the workers, and the
+    live stage and predictions are not reported."""
     from app.learn.store import ModelStore
 
     profile = profile_for_object(profile, object_name)  # the twin shows that object
     fam = families or StageFamilies.of(profile.controller)
     cfg = profile.controller
+    if scale is not None:
+        check_scalable(profile, cell)
     if cell is not None:
         require_shown_object(cell, object_name)
     p0 = ensure_p0(profile, paths, object_name, profile_arg=profile_arg)
@@ -119,12 +127,19 @@ def run_trials(
     coarse = None if blind else load_stage_model(store, object_name, fam.coarse, cfg)
     refine = load_stage_model(store, object_name, fam.refine, cfg) if options.refine and not blind else None
     log_path = log_path or trial_log_path(paths, object_name)
-    with TrialLog(log_path) as trial_log, cell_for(profile, cell, render_size_px(profile), cancel) as c:
-        runner = TrialRunner(
-            c, profile, p0, coarse, refine, trial_log, confirm=confirm, cancel_event=cancel,
-            on_stage=on_stage, on_prediction=on_prediction,
-        )  # fmt: skip
-        batch = runner.run(options, progress)
+    with TrialLog(log_path) as trial_log:
+        if scale is None:
+            with cell_for(profile, cell, render_size_px(profile), cancel) as c:
+                runner = TrialRunner(
+                    c, profile, p0, coarse, refine, trial_log, confirm=confirm, cancel_event=cancel,
+                    on_stage=on_stage, on_prediction=on_prediction,
+                )  # fmt: skip
+                batch = runner.run(options, progress)
+        else:
+            from app.scale.trial_batches import job_of, trials_on_workers
+
+            job = job_of(profile, p0, paths.models_root, object_name, fam, options, log_path)
+            batch = trials_on_workers(scale, job, trial_log, progress, cancel, on_scale)
     records = read_trial_records(log_path, batch_id=options.batch_id)
     summary = summarise(records)
     md_path, csv_path = summary_paths(log_path, options.batch_id)
@@ -138,3 +153,14 @@ def run_trials(
         options.batch_id, log_path, md_path, csv_path, records, summary, batch.cancelled,
         [path for _, path in sheets],
     )  # fmt: skip
+
+
+def check_scalable(profile: Profile, cell: Cell | None) -> None:
+    """Workers run trials on twins of their own: refuse a real cell, or a cell handed in."""
+    if profile.kind != "sim":
+        raise ConfigError(
+            f"--workers / --ray-address run trials on twins, and profile {profile.name!r} is a real cell "
+            "(one arm runs one trial at a time): run the batch without them"
+        )
+    if cell is not None:
+        raise ConfigError("trials on workers open their own twins: pass no cell (or no workers)")
