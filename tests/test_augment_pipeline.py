@@ -216,14 +216,20 @@ def test_the_normalisation_is_saved_with_the_model_and_old_models_read_as_datase
         Normalisation.from_dict({**norm.to_dict(), "input_norm": "grey"})
 
 
-def test_the_shipped_models_read_back_with_the_dataset_normalisation_they_were_made_with():
+def test_the_shipped_models_read_back_with_the_normalisation_they_were_made_with():
+    """planar / cone: the demo's recipe (per-image input, #16); the rotation families: the earlier one,
+    saved before input_norm existed, which reads back as the dataset normalisation."""
     root = Path(__file__).resolve().parents[1] / "models"
     metas = sorted(root.glob(f"*/*/{META_FILE}"))
     assert metas
     for path in metas:
         stored = json.loads(path.read_text())["normalisation"]
         norm = Normalisation.from_dict(stored)
-        assert "input_norm" not in stored and norm.input_norm == "dataset"
+        family = path.parent.name
+        if family.endswith("-rot"):
+            assert "input_norm" not in stored and norm.input_norm == "dataset", path
+        else:
+            assert norm.input_norm == "per_image", path
         assert {k: v for k, v in norm.to_dict().items() if k in stored} == stored  # nothing else moved
 
 
