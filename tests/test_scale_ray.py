@@ -210,3 +210,53 @@ def test_one_process_commands_never_import_ray():
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+def test_the_tui_collects_on_workers_and_shows_them_in_the_job_view(local_ray, cell_profile):
+    """The Collect pane's workers field: the job runs on Ray workers, its progress line names them, and
+    the dataset checks clean."""
+    import asyncio
+
+    from helpers_tui import running_app, wait_for, wait_job, widget_text
+    from textual.widgets import Input, Select
+
+    from app.ui.session import Session
+
+    root, profile_path = cell_profile
+    session = Session(
+        load_profile(profile_path), data_root=root, models_root=root / "models", trials_root=root / "trials"
+    )
+    seen: list[str] = []
+
+    async def run() -> None:
+        async with running_app(session) as (app, pilot):
+            await pilot.press("3")
+            app.query_one("#collect-family", Select).value = "cone"
+            app.query_one("#collect-samples", Input).value = str(SAMPLES)
+            app.query_one("#collect-workers", Input).value = "2"
+            await pilot.pause(0.2)
+            await pilot.press("n")
+
+            def workers_shown() -> bool:
+                text = widget_text(app, "#collect-rate")
+                seen.append(text)
+                return "on 2 workers" in text
+
+            await wait_for(pilot, workers_shown, 120, "the workers in the job view")
+            job = await wait_job(pilot, session, "collect", 180)
+            assert job.status == "done", job.error
+            report = check_dataset(job.result.dir)
+            assert report.ok and report.samples == SAMPLES, report.problems
+
+            # the stop key cancels every worker; what was merged stays a valid, resumable dataset
+            seen.clear()
+            await pilot.press("n")
+            await wait_for(pilot, workers_shown, 120, "the workers of the second run")
+            await pilot.press("space")
+            job = await wait_job(pilot, session, "collect", 60)
+            assert job.status == "stopped", job.error
+            report = check_dataset(job.result.dir)
+            assert report.ok and report.samples < SAMPLES, report.problems
+
+    asyncio.run(run())
+    assert any("shards done" in text for text in seen)

@@ -187,6 +187,8 @@ async def _keyboard_flow(sim_profile, tmp_path):
         assert "n start" not in _footer(app)  # n would be typed here: not shown
         await pilot.press("enter")
         await wait_for(pilot, lambda: app.focused is seed, 3, "Enter to move to the next field")
+        await pilot.press("enter")  # the twin's last field: the number of Ray workers
+        await wait_for(pilot, lambda: app.focused.id == "collect-workers", 3, "Enter to reach the workers")
         await pilot.press("enter")
         await wait_for(pilot, lambda: app.focused.id == "collect-start", 3, "Enter to reach the button")
         seed.focus()

@@ -33,6 +33,7 @@ class JobRecord:
     started_wall_s: float
     status: str = "running"  # running, done, stopped, failed
     progress: Any = None  # latest value only: the UI reads whatever is newest
+    scale: Any = None  # on Ray workers: the workers' progress (app.scale.ScaleProgress), latest only
     history: list[Any] = field(default_factory=list)  # e.g. one entry per training epoch
     result: Any = None
     error: str = ""

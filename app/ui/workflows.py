@@ -16,6 +16,7 @@ from app.control.p0 import P0
 from app.dataset import CheckReport, check_dataset
 from app.dataset.format import read_meta
 from app.errors import AppError
+from app.scale import ScaleOptions
 from app.workflows.cells import require_shown_object
 from app.workflows.collect import CollectOutcome, collect_dataset, resume_settings, with_vary_every
 from app.workflows.evaluate import store_table
@@ -142,8 +143,13 @@ def _count_lines(path: Path) -> int:
 def run_collection(
     session: Session, object_name: str, family: str, samples: int | None, seed: int = 0,
     resume_dir: str | os.PathLike | None = None, on_vary: VaryCallback | None = None,
+    workers: int | None = None,
 ) -> CollectOutcome:  # fmt: skip
     """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable.
+
+    ``workers`` (the twin only): collect in shards on that many Ray workers, each on its own twin
+    (``app.scale``), not on the session's; the job's ``scale`` is the workers' progress, and the stop key
+    cancels every worker. A run collected so resumes on workers (the pane's field) only.
 
     With ``collect.vary_every_segments`` > 0 the run pauses between passes and calls ``on_vary`` (the
     Collect pane's dialog) in this worker thread; a resumed run keeps the pauses it was collected with.
@@ -164,10 +170,16 @@ def run_collection(
         def progress(p: Any) -> None:
             job.progress = p  # latest value only
 
+        scale = None if not workers else ScaleOptions(workers)
+
+        def on_scale(p: Any) -> None:
+            job.scale = p  # latest value only
+
         job.result = collect_dataset(
             profile, session.paths, object_name, family, samples=samples, seed=seed,
-            resume_dir=resume_dir, cell=session.cell, cancel=session.stop_event, progress=progress,
-            profile_arg=session.profile.name, on_writer=started, on_vary=on_vary,
+            resume_dir=resume_dir, cell=session.cell if scale is None else None, cancel=session.stop_event,
+            progress=progress, profile_arg=session.profile.name, on_writer=started, on_vary=on_vary,
+            scale=scale, on_scale=on_scale if scale is not None else None,
         )  # fmt: skip
         return job.result
 

@@ -48,6 +48,9 @@ class CollectPane(Pane):
             yield Field(str(samples), label="samples", kind="int", id="collect-samples")
             yield Label("seed", classes="label")
             yield Field("0", label="seed", kind="int", id="collect-seed")
+            if s.profile.kind == "sim":  # the twin scales out; the real cell has one arm
+                yield Label("workers", classes="label")
+                yield Field("", label="workers", kind="int", id="collect-workers")
             yield Button("Start (n)", id="collect-start", variant="primary")
         yield Static("", id="collect-form", classes="form-msg")
         with Horizontal(classes="row"):
@@ -97,15 +100,24 @@ class CollectPane(Pane):
                 blank_means=f"the {family} default ({default})",
             )  # fmt: skip
             seed = forms.seed(self.field_value("#collect-seed"))
+            workers = self._workers()
         except forms.FieldError as exc:
             self.refuse("#collect-form", exc)
             return
         self.show_text("#collect-form", "")
         name = self.operator.selected_object
+        on = f" on {workers} workers" if workers else ""
         self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, name, family, samples, seed, None,
-            on_vary=self.ask_vary, motion=True, describe=f"collect {family} around the P0 of {name}",
+            on_vary=self.ask_vary, workers=workers, motion=True,
+            describe=f"collect {family} around the P0 of {name}{on}",
         )  # fmt: skip
+
+    def _workers(self) -> int | None:
+        """The workers field: blank = this process (the session's twin), N = N Ray workers."""
+        if not self.query("#collect-workers"):
+            return None
+        return forms.count(self.field_value("#collect-workers"), "workers", blank_means="this process")
 
     def resume(self) -> None:
         run = self.query_one("#collect-runs", Select).value
@@ -115,10 +127,16 @@ class CollectPane(Pane):
         self.resume_run(str(run))
 
     def resume_run(self, run: str) -> None:
-        """Resume the collection in ``run`` (also the protective-stop dialog's Resume)."""
+        """Resume the collection in ``run`` (also the protective-stop dialog's Resume); a run collected
+        on workers resumes on the workers the field names."""
+        try:
+            workers = self._workers()
+        except forms.FieldError as exc:
+            self.refuse("#collect-form", exc)
+            return
         self.operator.start_job(
             self, "collect", workflows.run_collection, self.session, "", "", None, 0, str(run),
-            on_vary=self.ask_vary, motion=True, describe=f"resume the collection in {run}",
+            on_vary=self.ask_vary, workers=workers, motion=True, describe=f"resume the collection in {run}",
         )  # fmt: skip
 
     def check(self) -> None:
@@ -178,7 +196,11 @@ class CollectPane(Pane):
             )
             return
         bar.update(total=p.target, progress=p.samples)
-        self.show_text("#collect-rate", progress_text(p, job))
+        text = progress_text(p, job)
+        scale = getattr(job, "scale", None)  # a ScaleProgress while the job runs on workers
+        if scale is not None and job.running:
+            text.append(f"  | {scale.text}")
+        self.show_text("#collect-rate", text)
 
     def on_job_ended(self, message: JobEnded) -> None:
         if message.error is not None:
