@@ -16,6 +16,7 @@ A driver fault (lost link, protective stop) is latched with its message; the par
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import time
@@ -100,6 +101,7 @@ class ServoLoop:
         self.closing = False
         self.worst_s: dict[str, float] = {}
         self.last_cmd = np.zeros(m.COMMAND_SIZE)
+        self.untimed = False  # this cycle stopped the arm: not counted as a servo period
         self.published = 0  # states published (the history ring's count)
 
     # --- the cycle -----------------------------------------------------------------------------------
@@ -116,10 +118,13 @@ class ServoLoop:
                     self.period_s
                 )  # the cycle did not reach its wait: never spin at real-time priority
             end = time.monotonic()
-            if self.cycle > 1:
+            if self.cycle > 1 and not self.untimed:
                 self._time(end - last_end)
+            self.untimed = False
             last_end = end
+            t0 = time.perf_counter()
             self._serve_requests()
+            self._worst("requests", t0)
         self._shutdown()
 
     def _cycle(self) -> None:
@@ -133,7 +138,12 @@ class ServoLoop:
         self.cycle += 1
         if cmd[m.C_STOPS] != self.stops_seen:  # a stop request comes before anything else in the cycle
             self.stops_seen = cmd[m.C_STOPS]
+            t0 = time.perf_counter()
             self._stop(state_ok=state.motion_allowed)
+            self._worst("stop", t0)
+            # servoStop waits for the controller, which brakes the arm itself meanwhile: this cycle is
+            # not a late servo period (its length is in worst_call_s["stop"])
+            self.untimed = True
             self.latched = ""
             self.stops_done += 1
             self._publish(state, stop_cycle=True)
@@ -144,8 +154,12 @@ class ServoLoop:
                 self._brake("the parent process (vision, control) died")
             self._publish(state)
         else:
+            t0 = time.perf_counter()
             self._follow(state, cmd)
+            self._worst("follow", t0)
+            t0 = time.perf_counter()
             self._publish(state)
+            self._worst("publish", t0)
         t0 = time.perf_counter()
         self.arm.wait_period()
         self._worst("wait_period", t0, self.period_s)
@@ -236,6 +250,16 @@ class ServoLoop:
             self._publish(self.arm.read_state())
         except HardwareError:
             self.mem.state.write([(m.S_FAULTS, float(self.faults)), (m.S_CONNECTED, 0.0)])
+
+    def warm_up(self, state: Any) -> None:
+        """Build one follower and check one setpoint without sending it: the first stream must not pay
+        for first-call costs (imports, allocations) inside a cycle."""
+        otg = CartesianOtg(self.period_s, state.tcp_pose_in_base)
+        otg.set_limits(self.limits)
+        otg.target_state(otg.chart.to_coords(state.tcp_pose_in_base), np.zeros(6), Synchronization.No)
+        otg.update()
+        self.filter.check(otg.pose, state.tcp_pose_in_base)
+        self._publish(state)
 
     # --- reporting -----------------------------------------------------------------------------------
 
@@ -342,8 +366,9 @@ def servo_main(profile: ServoSettings, shm_name: str, conn: Any, parent_pid: int
         mem.close()
         return
     loop = ServoLoop(arm, profile, mem, conn, parent_pid)
+    gc.freeze()  # what is alive now (the imports, the driver) is never traversed again by a collection
     try:
-        loop._publish(arm.read_state())
+        loop.warm_up(arm.read_state())
         mem.state.write([(m.S_READY, 1.0), (m.S_REALTIME, 0.0 if realtime else 1.0)])
         conn.send(("ready", realtime))
         loop.run()
