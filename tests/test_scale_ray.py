@@ -122,7 +122,9 @@ def test_stop_ends_every_worker_and_the_run_resumes_to_the_same_dataset(referenc
     assert result.stopped and not result.complete and result.samples < SAMPLES
     assert check_dataset(out).ok
     assert samples_of(out) == reference[: result.samples]  # whole shards (and a merged prefix) only
-    assert pids and _all_gone(pids)  # the workers of the shards running at the stop were killed
+    # the workers of the shards running at the stop were killed (none is named when the stop came
+    # before the next progress report, 0.2 s)
+    assert _all_gone(pids)
 
     code, text = cli(["collect", "--resume", str(out), "--data-root", str(root), "--json"])
     assert code == 2 and "--workers" in text  # a run collected in shards resumes only in shards
