@@ -19,11 +19,10 @@ import numpy as np
 
 from app.cell_factory import open_cell
 from app.config.schema import Profile
-from app.control.collection.collect import _near, _Run
+from app.control.collection.collect import _Run
 from app.control.collection.trajectories import (
     check_region_in_workspace,
     iter_segments,
-    offset_to_pose,
     region_of,
 )
 from app.control.p0 import P0
@@ -75,21 +74,8 @@ class _ShardRun(_Run):
         for seg in iter_segments(self.family, self.cfg, seed, from_id=first):
             if seg.segment_id >= first + count or self.halt.is_set() or self.stop_event.is_set():
                 break
-            start_pose = offset_to_pose(p0_pose, seg.start)
-            self._show_segment_scene(seed, seg.segment_id)
-            if not _near(self.safe_arm.stream_start_pose(), start_pose):
-                self.transit.move_to(start_pose)
-                if self.halt.is_set():
-                    break
-            self.segment_id = seg.segment_id
-            self.capture.start_segment(seg.segment_id)
-            try:
-                self.motion_for(seg).move_to(offset_to_pose(p0_pose, seg.end))
-            finally:
-                self.capture.stop_segment()
-            self.segments_run += 1
-            self.sink.raise_if_failed()
-            self.report(force=False)
+            if not self.run_segment(seg, p0_pose, seed):
+                break
 
 
 def collect_shard(

@@ -244,21 +244,28 @@ class _Run:
                 break
             if self._pass_starts(seg.segment_id) and not self._vary(seg.segment_id):
                 break
-            start_pose = offset_to_pose(p0_pose, seg.start)
-            self._show_segment_scene(seed, seg.segment_id)
-            if not _near(self.safe_arm.stream_start_pose(), start_pose):
-                self.transit.move_to(start_pose)
-                if self.halt.is_set():
-                    break
-            self.segment_id = seg.segment_id
-            self.capture.start_segment(seg.segment_id)
-            try:
-                self.motion_for(seg).move_to(offset_to_pose(p0_pose, seg.end))
-            finally:
-                self.capture.stop_segment()
-            self.segments_run += 1
-            self.sink.raise_if_failed()
-            self.report(force=False)
+            if not self.run_segment(seg, p0_pose, seed):
+                break
+
+    def run_segment(self, seg: Segment, p0_pose: np.ndarray, seed: int) -> bool:
+        """Transit to the segment's start (in its scene), then capture along it; False when a halt
+        came during the transit (nothing was captured)."""
+        start_pose = offset_to_pose(p0_pose, seg.start)
+        self._show_segment_scene(seed, seg.segment_id)
+        if not _near(self.safe_arm.stream_start_pose(), start_pose):
+            self.transit.move_to(start_pose)
+            if self.halt.is_set():
+                return False
+        self.segment_id = seg.segment_id
+        self.capture.start_segment(seg.segment_id)
+        try:
+            self.motion_for(seg).move_to(offset_to_pose(p0_pose, seg.end))
+        finally:
+            self.capture.stop_segment()
+        self.segments_run += 1
+        self.sink.raise_if_failed()
+        self.report(force=False)
+        return True
 
     # --- pauses to vary the scene --------------------------------------------------------------------
 
