@@ -92,10 +92,11 @@ def test_the_stop_key_stops_the_arm_within_one_cycle(link, ur_emulator):
         guard.cycle_state()
         guard.servo(target)
         guard.wait_period()
-    requested_at = link.state_block()[m.S_CYCLE]
     guard.halt()
     block = link.state_block()
-    assert block[m.S_STOP_CYCLE] <= requested_at + 1  # done at the start of the next cycle
+    # done at the start of the next cycle after the request was written (the cycle read right after the
+    # write: a loaded machine may delay this side, which then reads a later cycle, never an earlier one)
+    assert block[m.S_STOP_CYCLE] <= link.stop_requested_at_cycle + 1
     assert ur_emulator.state()["motion"] != "servo"
     guard.servo(guard.read_state().tcp_pose_in_base)  # latched: dropped, nothing moves
     assert guard.commands_dropped >= 1
@@ -178,6 +179,8 @@ def test_a_lost_controller_reaches_the_parent_and_the_loop_does_not_spin():
             while time.monotonic() < deadline:
                 link.servo_tcp(pose)
                 link.wait_period()
+        with pytest.raises(HardwareError, match=r"sent the stop, but the arm's link is down \(.*\S"):
+            link.stop()  # served and confirmed even with the link down, which it names
         assert link.pid is not None
         before = _cpu_s(link.pid)
         time.sleep(1.0)

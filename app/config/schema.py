@@ -257,7 +257,9 @@ def _overrides_of(cls: type, name: str, doc: str) -> type:
         (f.name, hints[f.name] | None, field(default=None, metadata=f.metadata))
         for f in dataclasses.fields(cls)
     ]
-    return dataclasses.make_dataclass(name, fields, frozen=True, namespace={"__doc__": doc})
+    made = dataclasses.make_dataclass(name, fields, frozen=True, namespace={"__doc__": doc})
+    made.__module__ = __name__  # found by name here, so a profile pickles (the twin's servo process)
+    return made
 
 
 TrainOverrides = _overrides_of(

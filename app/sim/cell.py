@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,10 @@ from app.sim.twin_arm import TwinArm
 from app.sim.twin_camera import TwinCamera
 from app.sim.twin_gripper import TwinGripper
 
+if TYPE_CHECKING:
+    from app.sim.mirror import MirrorClock
+    from app.sim.twin_servo import GripperLink, TwinServoLink
+
 log = logging.getLogger(__name__)
 
 SETTLE_S = 0.05  # after a teleport, let contacts and servos settle this long
@@ -34,10 +39,10 @@ SETTLE_S = 0.05  # after a teleport, let contacts and servos settle this long
 @dataclass
 class TwinCell:
     physics: TwinPhysics
-    arm: TwinArm
-    gripper: TwinGripper
+    arm: TwinArm | TwinServoLink  # the latter: physics in the servo process (app/sim/twin_servo.py)
+    gripper: TwinGripper | GripperLink
     camera: TwinCamera
-    clock: FastClock | RealtimeClock
+    clock: FastClock | RealtimeClock | MirrorClock
     profile: Profile
     seed: int
     scene_draw: SceneDraw | None = field(default=None)  # the scene shown now; None: the profile's own
@@ -86,7 +91,10 @@ class TwinCell:
         """Stand the object upright on the table at ``xy_m`` (base frame) turned by ``yaw_rad``."""
         x, y = (float(v) for v in xy_m)
         pos = np.array([x, y, self.physics.object.rest_height_m + 1e-4])
-        self.physics.set_object_pose(pos, object_quat_wxyz(float(yaw_rad)))
+        self._place_object_at(pos, object_quat_wxyz(float(yaw_rad)))
+
+    def _place_object_at(self, pos_m: np.ndarray, quat_wxyz: np.ndarray) -> None:
+        self.physics.set_object_pose(pos_m, quat_wxyz)
 
     def set_joints(self, joints_rad, settle_s: float = SETTLE_S) -> None:
         """Teleport the arm to ``joints_rad`` and hold it there, then let the scene settle."""
@@ -108,6 +116,7 @@ class TwinCell:
 
     def reset(self) -> None:
         """Arm at home, gripper open, object at the profile's place; the cell clock keeps running."""
+        assert isinstance(self.arm, TwinArm) and isinstance(self.gripper, TwinGripper)  # ServoTwinCell's own
         with self.physics.lock:
             self.physics.reset_keep_time()
             self.arm.hold_joints(self.physics.arm_joints())
@@ -143,7 +152,8 @@ class TwinCell:
 def build_twin_cell(
     profile: Profile, seed: int | None = None, image_size_px: tuple[int, int] | None = None
 ) -> TwinCell:
-    """The twin cell of ``profile`` (its [sim] clock decides fast or real-time).
+    """The twin cell of ``profile`` (its [sim] clock decides fast or real-time; with the real-time clock
+    and ``arm.servo_process`` the physics and the servo loop run in the servo process, app/sim/twin_servo.py).
 
     ``seed`` (default ``scene.seed``) fixes textures and camera noise; with the fast clock a run
     repeats exactly. ``image_size_px`` (width, height) renders smaller images than the profile's
@@ -153,6 +163,10 @@ def build_twin_cell(
     seed = int(profile.scene.seed if seed is None else seed)
     size = image_size_px or (profile.camera.width_px, profile.camera.height_px)
     size = (int(size[0]), int(size[1]))
+    if profile.arm.servo_process and profile.sim.clock == "realtime":  # as on the real cell
+        from app.sim.twin_servo import build_servo_twin_cell
+
+        return build_servo_twin_cell(profile, seed, size)
     session = draw_scene(profile, 0) if profile.randomize.per != "off" else None
     physics = TwinPhysics(profile, size, seed, session.object_scale if session else 1.0)
     clock = RealtimeClock(physics) if profile.sim.clock == "realtime" else FastClock(physics)

@@ -144,6 +144,21 @@ class TwinPhysics:
             for hook in self._after:
                 hook()
 
+    def mirror_period(self, time_s: float, qpos: np.ndarray) -> None:
+        """Show a period stepped elsewhere (the twin's servo process): its joints and time, the frames
+        the camera needs, and the after-period hooks (the camera's ticks). Nothing is stepped here."""
+        with self.lock:
+            period = time_s > self.data.time
+            self.data.qpos[:] = qpos
+            self.data.time = time_s
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
+            mujoco.mj_camlight(self.model, self.data)
+            if period:  # an edit between periods (a teleport) is shown but is no period of its own
+                self.ticks += 1
+                for hook in self._after:
+                    hook()
+
     @property
     def time_s(self) -> float:
         return float(self.data.time)

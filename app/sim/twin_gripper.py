@@ -144,15 +144,20 @@ class TwinGripper:
         p.model.actuator_forcerange[p.idx.grip_actuator] = (-force_n, force_n)
 
     def _check_command(self, width_mm: float, force_n: float) -> None:
-        if self._closed:
-            raise HardwareError("the twin gripper is closed: build the cell again to command it")
-        if not np.isfinite(width_mm) or not 0.0 <= width_mm <= self.max_width_mm:
-            raise SafetyError(
-                f"gripper move to {width_mm} mm refused: the width must be within "
-                f"0-{self.max_width_mm:.0f} mm"
-            )
-        if not np.isfinite(force_n) or not 0.0 < force_n <= self.max_force_n:
-            raise SafetyError(
-                f"gripper force {force_n} N refused: the force must be above 0 and at most "
-                f"{self.max_force_n:.0f} N"
-            )
+        check_command(width_mm, force_n, self.max_width_mm, self.max_force_n, self._closed)
+
+
+def check_command(
+    width_mm: float, force_n: float, max_width_mm: float, max_force_n: float, closed: bool
+) -> None:
+    """A twin gripper command within the RG6's range, on an open gripper (SafetyError / HardwareError)."""
+    if closed:
+        raise HardwareError("the twin gripper is closed: build the cell again to command it")
+    if not np.isfinite(width_mm) or not 0.0 <= width_mm <= max_width_mm:
+        raise SafetyError(
+            f"gripper move to {width_mm} mm refused: the width must be within 0-{max_width_mm:.0f} mm"
+        )
+    if not np.isfinite(force_n) or not 0.0 < force_n <= max_force_n:
+        raise SafetyError(
+            f"gripper force {force_n} N refused: the force must be above 0 and at most {max_force_n:.0f} N"
+        )

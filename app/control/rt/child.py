@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 
 FRESH_PERIODS = 3.0  # a setpoint older than this many periods counts as standing still (velocity 0)
 REALTIME_PRIORITY = 80
+STOPPING_EDITS = ("twin.place_joints", "twin.reset")
 
 
 @dataclass(frozen=True)
@@ -128,25 +129,21 @@ class ServoLoop:
         self._shutdown()
 
     def _cycle(self) -> None:
-        t0 = time.perf_counter()
-        state = self.arm.read_state()
-        self._worst("read_state", t0)
         cmd = self.mem.command.try_read()
         if cmd is None:  # the parent is inside a write (preempted there, perhaps): last cycle's command
             cmd = self.last_cmd
         self.last_cmd = cmd
         self.cycle += 1
+        t0 = time.perf_counter()
+        try:
+            state = self.arm.read_state()
+        except HardwareError:
+            if cmd[m.C_STOPS] != self.stops_seen:  # a stop is served even while the link is down
+                self._serve_stop(cmd, None)
+            raise
+        self._worst("read_state", t0)
         if cmd[m.C_STOPS] != self.stops_seen:  # a stop request comes before anything else in the cycle
-            self.stops_seen = cmd[m.C_STOPS]
-            t0 = time.perf_counter()
-            self._stop(state_ok=state.motion_allowed)
-            self._worst("stop", t0)
-            # servoStop waits for the controller, which brakes the arm itself meanwhile: this cycle is
-            # not a late servo period (its length is in worst_call_s["stop"])
-            self.untimed = True
-            self.latched = ""
-            self.stops_done += 1
-            self._publish(state, stop_cycle=True)
+            self._serve_stop(cmd, state)
         elif os.getppid() != self.parent_pid and not self.braking:  # orphaned: brake, stop, leave
             if self.otg is None:
                 self.closing = True
@@ -163,6 +160,28 @@ class ServoLoop:
         t0 = time.perf_counter()
         self.arm.wait_period()
         self._worst("wait_period", t0, self.period_s)
+
+    def _serve_stop(self, cmd: np.ndarray, state: Any | None) -> None:
+        """Stop the arm and confirm it to the parent. Without a state (the link is down) the stop is
+        still sent and confirmed; the link's fault stays latched for the parent to read."""
+        self.stops_seen = cmd[m.C_STOPS]
+        t0 = time.perf_counter()
+        self._stop(state_ok=state is not None and state.motion_allowed)
+        self._worst("stop", t0)
+        # servoStop waits for the controller, which brakes the arm itself meanwhile: this cycle is
+        # not a late servo period (its length is in worst_call_s["stop"])
+        self.untimed = True
+        self.stops_done += 1
+        if state is None:
+            self.mem.state.write(
+                [
+                    (m.S_STOPS_DONE, float(self.stops_done)), (m.S_STOP_CYCLE, float(self.cycle)),
+                    (m.S_CONNECTED, 0.0),
+                ]
+            )  # fmt: skip
+            return
+        self.latched = ""
+        self._publish(state, stop_cycle=True)
 
     def _follow(self, state: Any, cmd: np.ndarray) -> None:
         if self.latched:
@@ -338,6 +357,10 @@ class ServoLoop:
         if name == "close":
             self.closing = True
             return None
+        if name.startswith("twin.") and hasattr(self.arm, "handle"):  # the twin's world edits
+            if name in STOPPING_EDITS:  # the arm jumps: no follower may chase it
+                self._stop(state_ok=True)
+            return self.arm.handle(name.removeprefix("twin."), args)
         raise ValueError(f"unknown servo request {name!r}")
 
     def _shutdown(self) -> None:
@@ -352,19 +375,21 @@ class ServoLoop:
         self._stop(state_ok=False)
 
 
-def servo_main(profile: ServoSettings, shm_name: str, conn: Any, parent_pid: int, arm_kind: str) -> None:
+def servo_main(
+    profile: ServoSettings, shm_name: str, conn: Any, parent_pid: int, arm_kind: str, arm_args: Any = None
+) -> None:
     """The child's entry point (spawned): build and connect the arm, then run the loop."""
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s servo %(levelname)s %(message)s")
     mem = m.ServoMemory(shm_name)
-    realtime = request_realtime()
     try:
-        arm = build_arm(profile, arm_kind)
+        arm = build_arm(profile, arm_kind, arm_args)
     except Exception as exc:  # the parent's start() raises this text
         mem.set_fault_text(f"{exc}")
         mem.state.write([(m.S_READY, -1.0)])
         conn.close()
         mem.close()
         return
+    realtime = request_realtime()  # after the build: compiling a model at real-time priority starves the rest
     loop = ServoLoop(arm, profile, mem, conn, parent_pid)
     gc.freeze()  # what is alive now (the imports, the driver) is never traversed again by a collection
     try:
@@ -383,8 +408,13 @@ def servo_main(profile: ServoSettings, shm_name: str, conn: Any, parent_pid: int
             mem.close()
 
 
-def build_arm(profile: ServoSettings, arm_kind: str) -> Any:
-    """The driver the loop owns: ``ur5e`` (ur_rtde; connected here, in this process)."""
+def build_arm(profile: ServoSettings, arm_kind: str, arm_args: Any = None) -> Any:
+    """The driver the loop owns: ``ur5e`` (ur_rtde; connected here, in this process) or ``twin`` (the
+    twin's physics, built here from ``arm_args``, a ``TwinServoSpec``)."""
+    if arm_kind == "twin":
+        from app.control.rt.twin_driver import TwinServoDriver
+
+        return TwinServoDriver(arm_args)
     if arm_kind == "ur5e":
         from app.hw.ur5e import UR5eArm
 

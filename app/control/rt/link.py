@@ -68,10 +68,10 @@ class ServoStats:
 class ServoLink:
     """Implements ``Arm`` over the servo process (see the module docstring)."""
 
-    def __init__(self, profile: Profile, arm_kind: str = "ur5e") -> None:
+    def __init__(self, profile: Profile, arm_kind: str = "ur5e", arm_args: Any = None) -> None:
         self.period_s = float(profile.motion.period_s)
-        self.host = profile.arm.host
-        self.profile, self.arm_kind = profile, arm_kind
+        self.host = profile.arm.host if arm_kind == "ur5e" else arm_kind
+        self.profile, self.arm_kind, self.arm_args = profile, arm_kind, arm_args
         # a parent cycle may last this long before the motion loop's watchdog trips: the child keeps the
         # arm on its last setpoint meanwhile, and brakes it after the heartbeat timeout
         self.tolerated_gap_s = float(profile.arm.servo_heartbeat_timeout_s)
@@ -85,6 +85,7 @@ class ServoLink:
         self._stops = 0.0
         self._faults_seen = 0.0
         self._last_cycle = 0.0
+        self.stop_requested_at_cycle = 0.0
 
     # --- life ----------------------------------------------------------------------------------------
 
@@ -101,7 +102,7 @@ class ServoLink:
         settings = ServoSettings(self.profile.arm, self.profile.motion, self.profile.safety)
         self._proc = ctx.Process(
             target=servo_main,
-            args=(settings, mem.name, child_conn, os.getpid(), self.arm_kind),
+            args=(settings, mem.name, child_conn, os.getpid(), self.arm_kind, self.arm_args),
             name="servo",
             daemon=True,
         )
@@ -196,18 +197,32 @@ class ServoLink:
         with self._lock:
             self._stops += 1.0
             mem.command.write([(m.C_STOPS, self._stops), (m.C_MODE, m.IDLE)])
+            # the child's cycle once the request is written (read after the write: a preemption here
+            # makes it later, never earlier, than the cycle the stop landed in)
+            self.stop_requested_at_cycle = float(mem.state.read()[m.S_CYCLE])
         deadline = time.monotonic() + STOP_ACK_PERIODS * self.period_s + 0.05
         while mem.state.read()[m.S_STOPS_DONE] < self._stops:
             self._raise_if_dead()
             if time.monotonic() > deadline:
-                raise HardwareError("the servo process did not confirm the stop: check the robot")
+                why = f" ({self.fault_text})" if self.fault_text else ""
+                raise HardwareError(f"the servo process did not confirm the stop{why}: check the robot")
             time.sleep(self.period_s / 8)
-        self._faults_seen = mem.state.read()[m.S_FAULTS]  # a stop clears the latched fault
+        block = mem.state.read()
+        self._faults_seen = block[m.S_FAULTS]  # a stop clears the latched fault
+        if not block[m.S_CONNECTED]:
+            raise HardwareError(
+                f"the servo process sent the stop, but the arm's link is down ({self.fault_text}): "
+                "check the robot and open the cell again"
+            )
 
     def set_free_drive(self, enabled: bool) -> None:
         self._request("free_drive", enabled)
 
     # --- beyond the contract -------------------------------------------------------------------------
+
+    def request(self, name: str, *args: Any) -> Any:
+        """A request the child serves between cycles (the twin's world edits: ``twin.<edit>``)."""
+        return self._request(name, *args)
 
     def reconnect(self) -> None:
         self._request("reconnect")
