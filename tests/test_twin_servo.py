@@ -5,6 +5,8 @@ in-process twin does, shows world edits, and latches a refused setpoint without 
 
 from __future__ import annotations
 
+import asyncio
+import dataclasses
 import time
 
 import numpy as np
@@ -129,3 +131,42 @@ def test_open_cell_builds_the_servo_twin_and_closing_it_ends_the_child():
     assert twin.arm.pid is None
     with pytest.raises(HardwareError):
         twin.clock.wait_period()
+
+
+def test_the_tuis_stop_key_halts_a_jog_on_the_servo_twin(tmp_path):
+    asyncio.run(_tui_stop(tmp_path))
+
+
+async def _tui_stop(tmp_path):
+    from helpers_tui import make_session, running_app, wait_for
+
+    session = make_session(load_profile("sim-servo"), tmp_path)
+    async with running_app(session) as (_, pilot):
+        twin, gate = session.twin, session.gate
+        assert isinstance(twin, ServoTwinCell)
+        await pilot.press("right_square_bracket", "right_square_bracket")  # the largest jog step
+        session.jog_motion_cfg = dataclasses.replace(session.jog_motion_cfg, max_speed_mps=0.025)
+        for _ in range(3):  # a loaded machine's watchdog may stop a jog before it streams: press again
+            sent_before, done_before = gate.commands_sent, len(session.jobs.finished)
+            start = twin.arm.read_state().tcp_pose_in_base[:3].copy()
+            await pilot.press("y")
+
+            def streaming_or_ended(sent: int = sent_before, done: int = done_before) -> bool:
+                return gate.commands_sent > sent + 200 or len(session.jobs.finished) > done
+
+            await wait_for(pilot, streaming_or_ended, 10, "the jog to stream")
+            if len(session.jobs.finished) == done_before:
+                break
+        assert session.jobs.current() is not None, session.jobs.last()
+        await pilot.press("space")
+        sent_at_stop = gate.commands_sent
+        await pilot.pause(0.3)
+        assert gate.halts == 1 and session.stop_event.is_set()
+        link = twin.arm
+        halt = link.read_state().tcp_pose_in_base[:3]
+        assert np.linalg.norm(halt - start) > 0.004  # the jog had moved the arm when the key came
+        assert gate.commands_sent == sent_at_stop, "a setpoint reached the arm after the stop key"
+        # the child stopped the arm at the start of its next cycle after the request
+        assert link.state_block()[m.S_STOP_CYCLE] <= link.stop_requested_at_cycle + 1
+        speed = np.linalg.norm(link.read_state().tcp_speed_in_base[:3])
+        assert speed < 0.005, speed  # at rest 0.3 s later

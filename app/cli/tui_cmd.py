@@ -1,7 +1,9 @@
-"""``python -m app tui [--profile P] [--object NAME]``: the operator's terminal UI (``python -m app``).
+"""``python -m app tui [--profile P] [--object NAME] [--twin]``: the operator's terminal UI (``python -m app``
+with no command).
 
 While the UI runs, log records go to the UI's Logs pane instead of stderr (the terminal belongs to it).
-Quitting (ctrl+q) stops every job and the arm, then closes camera, gripper and arm.
+Quitting (ctrl+q) stops every job and the arm, then closes camera, gripper and arm. ``--twin`` starts a
+real profile in dry-run mode (``w`` in the UI): the twin built from it and its saved P0, nothing connects.
 """
 
 from __future__ import annotations
@@ -24,12 +26,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--trials-root", default=None, help="trial logs (default: the profile's trials.log_dir)"
     )
+    parser.add_argument(
+        "--twin", action="store_true",
+        help="start in dry-run mode: the twin built from this real profile (and the saved P0 of --object); "
+        "teach, collect and trials run as dry runs, nothing connects to the robot; w connects the real cell",
+    )  # fmt: skip
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from app.cell_factory import profile_for_object
     from app.config import load_profile
+    from app.ui import dry_run
     from app.ui.app import OperatorApp
     from app.ui.messages import BufferLogHandler
     from app.ui.session import Session
@@ -42,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
         models_root=Path(getattr(args, "models_root", "models")),
         trials_root=getattr(args, "trials_root", None),
     )
+    if getattr(args, "twin", False):
+        dry_run.start_in_dry_run(session, getattr(args, "object", None))
     root = logging.getLogger()
     console_handlers = [h for h in root.handlers if isinstance(h, logging.StreamHandler)]
     for handler in console_handlers:  # stderr would scribble over the UI

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import Profile
-from app.control.rt.link import ServoLink
+from app.control.rt.link import ServoLink, std_streams_with_fds
 from app.control.rt.twin_driver import TwinServoSpec
 from app.control.rt.world import WorldRing
 from app.errors import HardwareError
@@ -128,7 +128,8 @@ def build_servo_twin_cell(profile: Profile, seed: int, size: tuple[int, int]) ->
     session = draw_scene(profile, 0) if profile.randomize.per != "off" else None
     scale = session.object_scale if session else 1.0
     physics = TwinPhysics(profile, size, seed, scale)
-    ring = WorldRing.create(physics.model.nq)
+    with std_streams_with_fds():  # the ring's resource tracker is spawned with our stderr (the TUI's)
+        ring = WorldRing.create(physics.model.nq)
     reader, writer = multiprocessing.Pipe(duplex=False)
     spec = TwinServoSpec(profile, seed, scale, ring.name, writer, session)
     link = TwinServoLink(profile, spec, ring)

@@ -24,7 +24,7 @@ from textual.screen import Screen
 from textual.widgets import Footer, TabbedContent, TabPane
 from textual.worker import Worker, WorkerState
 
-from app.ui import recovery
+from app.ui import dry_run, recovery
 from app.ui.commands import PANE_OF_ACTION, palette_entries
 from app.ui.header import StatusHeader
 from app.ui.keys import PANE_FUNCTION_KEYS, STOP_KEYS, STOP_KEYS_TEXT, is_stop_key
@@ -108,6 +108,7 @@ class OperatorApp(App[int]):
         Binding("n", "trial_one", "one trial"),
         Binding("m", "trial_batch", "batch"),
         Binding("l", "trial_log", "open log"),
+        Binding(dry_run.KEY, "dry_run", "dry run (twin)"),
     ]
 
     def __init__(self, session: Session, log_handler: BufferLogHandler | None = None) -> None:
@@ -118,7 +119,7 @@ class OperatorApp(App[int]):
         self.selected_object = profile.scene.object if profile.kind == "sim" else "object"
         self._owners: dict[Worker, Pane] = {}
         self._quitting = False
-        self.sub_title = f"{profile.name} ({'REAL ROBOT' if profile.kind == 'real' else 'twin'})"
+        self.sub_title = dry_run.mode_title(session)
 
     # --- layout and timers --------------------------------------------------------------------------
 
@@ -173,7 +174,11 @@ class OperatorApp(App[int]):
 
     def _refresh_from_session(self) -> None:
         s = self.session
-        self.query_one("#status", StatusHeader).show(s.profile, s.links(), s.snapshot(), s.jobs.last())
+        dry_run_of = s.real_profile.name if s.dry_run else None
+        self.query_one("#status", StatusHeader).show(
+            s.profile, s.links(), s.snapshot(), s.jobs.last(), dry_run_of
+        )
+        self.sub_title = dry_run.mode_title(s)  # a reactive: redrawn only when the mode changed
         self.query_one("#pane-logs", LogsPane).add_lines(self.log_handler.drain())
         if s.connected:
             self.pane(self.active_pane_id).poll()
@@ -257,7 +262,8 @@ class OperatorApp(App[int]):
                 log.error("%s failed: %s", worker.name, error)
                 self.notify(str(error), title=f"{worker.name} failed", severity="error", timeout=8)
             result = worker.result if state == WorkerState.SUCCESS else None
-            owner.post_message(JobEnded(worker.name, result, error))
+            if not dry_run.show_ended(owner, result):
+                owner.post_message(JobEnded(worker.name, result, error))
             if error is not None:
                 self._offer_recovery(owner, error)
 
@@ -349,6 +355,9 @@ class OperatorApp(App[int]):
 
     def action_trial_log(self) -> None:
         self.query_one("#pane-trials", TrialsPane).open_log()
+
+    def action_dry_run(self) -> None:
+        dry_run.toggle(self)
 
     async def action_quit(self) -> None:
         """Stop jobs, stop the arm, close camera, gripper and arm, then exit."""

@@ -54,6 +54,7 @@ def palette_entries(profile_kind: str) -> list[tuple[str, str, str]]:
         ("Run one trial", "One coarse-to-fine grasp trial", "trial_one"),
         ("Run trial batch", "A batch of trials (size on the Trials pane)", "trial_batch"),
         ("Open trial log", "Show the trial log file of the Trials pane", "trial_log"),
+        ("Dry run on the twin", "A real profile's twin (w again: back): same paths, no robot", "dry_run"),
         ("Quit safely", "Stop jobs and the arm, close camera, gripper, arm; then exit", "quit"),
     ]
     if profile_kind == "sim":

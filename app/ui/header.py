@@ -15,15 +15,28 @@ from app.ui.keys import STOP_KEYS_TEXT
 LINK_STYLE = {"connected": "bold green", "connecting": "yellow", "offline": "bold red", "closed": "dim"}
 
 
-def kind_badge(profile: Profile) -> Text:
+def kind_badge(profile: Profile, dry_run_of: str | None = None) -> Text:
+    if dry_run_of is not None:
+        return Text(" DRY RUN ", style="bold black on yellow")
     if profile.kind == "real":
         return Text(" REAL ROBOT ", style="bold white on red")
     return Text(" TWIN ", style="bold black on green")
 
 
-def header_text(profile: Profile, links: dict[str, Any], snapshot: Any, job: Any, fps: float = 0.0) -> Text:
-    """Two lines: the cell (badge, profile) and the job; then each device link and the robot's state."""
-    text = Text.assemble(kind_badge(profile), " profile ", (profile.name, "bold"))
+def header_text(
+    profile: Profile, links: dict[str, Any], snapshot: Any, job: Any, fps: float = 0.0,
+    dry_run_of: str | None = None,
+) -> Text:  # fmt: skip
+    """Two lines: the cell (badge, profile) and the job; then each device link and the robot's state.
+    ``dry_run_of``: the real profile whose twin this is (dry-run mode)."""
+    text = kind_badge(profile, dry_run_of)
+    if dry_run_of is not None:
+        text.append("on the twin of ")
+        text.append(dry_run_of, style="bold")
+        text.append("  nothing connects to the robot", style="bold yellow")
+    else:
+        text.append(" profile ")
+        text.append(profile.name, style="bold")
     if profile.kind == "real":
         text.append(f"  arm at {profile.arm.host}", style="bold red")
     text.append("   job ")
@@ -67,12 +80,16 @@ class StatusHeader(Static):
     DEFAULT_CSS = """
     StatusHeader { height: 2; background: $panel; padding: 0 1; }
     StatusHeader.-real { background: $error 30%; }
+    StatusHeader.-dry { background: $warning 30%; }
     """
 
-    def show(self, profile: Profile, links: dict[str, Any], snapshot: Any, job: Any) -> None:
+    def show(
+        self, profile: Profile, links: dict[str, Any], snapshot: Any, job: Any, dry_run_of: str | None = None
+    ) -> None:
         fps = 0.0 if snapshot is None else snapshot.camera_fps
         self.set_class(profile.kind == "real", "-real")
-        text = header_text(profile, links, snapshot, job, fps)
+        self.set_class(dry_run_of is not None, "-dry")
+        text = header_text(profile, links, snapshot, job, fps, dry_run_of)
         if text != getattr(self, "_shown", None):  # an update re-lays out the screen: only on change
             self._shown = text
             self.update(text)

@@ -23,7 +23,7 @@ from app.errors import HardwareError, SafetyError
 from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
 from app.hw.contracts import GripperState, GroundTruth
 from app.ui.cellbuild import DEVICES, DeviceLink, SessionCell, build_session_cell
-from app.ui.jobs import JobBoard
+from app.ui.jobs import JobBoard, JobBusyError
 from app.ui.monitor import CellMonitor, CellSnapshot
 from app.workflows.p0_store import DEFAULT_DATA_ROOT
 from app.workflows.paths import Paths
@@ -64,7 +64,10 @@ class Session:
         models_root: str | Path = "models",
         trials_root: str | Path | None = None,
     ) -> None:
-        self.profile = profile
+        self.profile = profile  # the open cell's: the twin's in dry-run mode
+        self.real_profile = profile  # the profile the UI was started on (the dry-run switch keeps it)
+        self.dry_run = False  # the cell is the twin of real_profile (app.ui.dry_run): nothing real connects
+        self.switching = False  # the dry-run switch is closing one cell and opening the other
         self.data_root = Path(data_root)
         self.models_root = Path(models_root)
         self.trials_root = Path(profile.trials.log_dir if trials_root is None else trials_root)
@@ -79,6 +82,7 @@ class Session:
         self._connect_error = ""
         self._closed = False
         self._close_lock = threading.Lock()
+        self._cell_lock = threading.RLock()  # connect, the dry-run switch and shutdown: one at a time
         move = profile.motion
         self.jog_motion_cfg = dataclasses.replace(
             move,
@@ -94,7 +98,7 @@ class Session:
 
     @property
     def connected(self) -> bool:
-        return self._sc is not None
+        return self._sc is not None and not self.switching
 
     @property
     def cell(self) -> OpenedCell:
@@ -117,16 +121,39 @@ class Session:
 
     def connect(self) -> None:
         """Build the twin or connect the real devices (blocking: run it in a worker), then start reading."""
-        if self._sc is not None:
-            return
-        try:
-            self._sc = build_session_cell(self.profile, self.stop_event)
-        except Exception as exc:
-            self._connect_error = str(exc)
-            raise
-        self._monitor = CellMonitor(self._sc.cell)
-        self._monitor.read_once()
-        self._monitor.start()
+        with self._cell_lock:
+            if self._sc is not None or self._closed:
+                return
+            try:
+                self._sc = build_session_cell(self.profile, self.stop_event)
+            except Exception as exc:
+                self._connect_error = str(exc)
+                raise
+            self._monitor = CellMonitor(self._sc.cell)
+            self._monitor.read_once()
+            self._monitor.start()
+
+    def switch_cell(self, profile: Profile, dry_run: bool, connect: bool = True) -> None:
+        """Close the open cell (the arm stopped first) and open ``profile``'s instead: the dry-run switch
+        (blocking: run it in a worker; ``connect`` False: opened later, by ``connect``). A real cell
+        opened again asks before its first motion again."""
+        with self._cell_lock:
+            if self.jobs.current() is not None:
+                raise JobBusyError("the cell cannot be switched while a job runs: stop it (space) first")
+            self.switching = True  # the panes stop reading the cell, no job starts on it
+            try:
+                if self._sc is not None:
+                    if self.free_drive:
+                        self._end_free_drive()
+                    self._close_cell(self._sc)
+                    self._sc, self._monitor = None, None
+                self.profile, self.dry_run = profile, dry_run
+                self.motion_confirmed = False
+                self._connect_error = ""
+                if connect:
+                    self.connect()
+            finally:
+                self.switching = False
 
     def links(self) -> dict[str, DeviceLink]:
         if self._sc is None:
@@ -250,13 +277,18 @@ class Session:
         self.halt("shutdown")
         if not self.jobs.wait_idle(timeout_s):
             log.error("a job did not end within %.0f s of the stop; closing the devices anyway", timeout_s)
-        if self._sc is None:
-            return
+        with self._cell_lock:  # a dry-run switch under way finishes first; its cell is closed here
+            if self._sc is None:
+                return
+            self._close_cell(self._sc)
+        log.info("session closed: camera, gripper and arm disconnected")
+
+    def _close_cell(self, sc: SessionCell) -> None:
+        """Stop the arm, stop reading, then close camera, gripper and arm."""
         try:
-            self._sc.gate.stop()
+            sc.gate.stop()
         except Exception as exc:
-            log.error("arm stop at shutdown failed: %s", exc)
+            log.error("arm stop before closing the cell failed: %s", exc)
         if self._monitor is not None:
             self._monitor.stop()
-        self._sc.close()
-        log.info("session closed: camera, gripper and arm disconnected")
+        sc.close()

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.workflows.dry_run_jobs import DryRun
 from app.workflows.trials import StageFamilies, TrialsOutcome
 from app.workflows.trials import run_trials as run_batch
 from app.workflows.trials import trial_log_path as workflow_log_path
@@ -67,14 +68,17 @@ def planned_models(session: Session, object_name: str, rotation: bool) -> list[s
 def run_trials(
     session: Session, object_name: str, n: int, yaw_range_deg: float, seed: int, rotation: bool = False,
     refine: bool = True, fusion: bool | None = None, confirm: Any = None,
-) -> TrialsOutcome:  # fmt: skip
+) -> TrialsOutcome | DryRun:  # fmt: skip
     """Run ``n`` trials on the session's cell; the stop key brakes and ends the batch.
 
     ``rotation``: the object turns within +- ``yaw_range_deg`` and the -rot model families serve
     (cone-rot, planar-rot); without it the profile's families and no yaw.
     """
     from app.control.trials import TrialOptions, read_trial_records
+    from app.ui import dry_run  # it imports TrialLive from here
 
+    if session.dry_run:
+        return dry_run.trials_job(session, object_name, n, yaw_range_deg, seed, rotation, refine, fusion)
     profile = session.profile
     session.require_motion("trials")
     options = TrialOptions(

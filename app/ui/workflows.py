@@ -17,8 +17,10 @@ from app.dataset import CheckReport, check_dataset
 from app.dataset.format import read_meta
 from app.errors import AppError
 from app.scale import ScaleOptions
+from app.ui import dry_run
 from app.workflows.cells import require_shown_object
 from app.workflows.collect import CollectOutcome, collect_dataset, resume_settings, with_vary_every
+from app.workflows.dry_run_jobs import DryRun
 from app.workflows.evaluate import store_table
 from app.workflows.p0_store import p0_path, read_p0_file
 from app.workflows.teach import teach
@@ -54,8 +56,11 @@ def current_p0(session: Session, object_name: str) -> P0 | None:
 
 def save_p0_here(
     session: Session, object_name: str, grasp_depth_m: float, open_mm: float, from_object: bool = False
-) -> tuple[P0, Path]:
-    """Teach P0 from the arm's current TCP pose (or, on the twin, above the object's true pose)."""
+) -> tuple[P0, Path] | DryRun:
+    """Teach P0 from the arm's current TCP pose (or, on the twin, above the object's true pose); in
+    dry-run mode the dry run of it (the real P0 untouched)."""
+    if session.dry_run:
+        return dry_run.teach_job(session, object_name, grasp_depth_m, open_mm, from_object)
     require_twin_object(session, object_name)
     with session.jobs.run("teach", motion=False) as job:
         done = teach(
@@ -144,7 +149,7 @@ def run_collection(
     session: Session, object_name: str, family: str, samples: int | None, seed: int = 0,
     resume_dir: str | os.PathLike | None = None, on_vary: VaryCallback | None = None,
     workers: int | None = None,
-) -> CollectOutcome:  # fmt: skip
+) -> CollectOutcome | DryRun:  # fmt: skip
     """Collect (or resume) a dataset around the object's P0; the stop key leaves it resumable.
 
     ``workers`` (the twin only): collect in shards on that many Ray workers, each on its own twin
@@ -153,7 +158,10 @@ def run_collection(
 
     With ``collect.vary_every_segments`` > 0 the run pauses between passes and calls ``on_vary`` (the
     Collect pane's dialog) in this worker thread; a resumed run keeps the pauses it was collected with.
+    In dry-run mode: the collection's dry run (app.ui.dry_run), in its own folder.
     """
+    if session.dry_run:
+        return dry_run.collect_job(session, object_name, family, samples, seed, resume_dir, workers)
     session.require_motion("collection")
     profile = session.profile
     if resume_dir is not None:

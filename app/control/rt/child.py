@@ -129,11 +129,12 @@ class ServoLoop:
         self._shutdown()
 
     def _cycle(self) -> None:
+        self.cycle += 1
+        self.mem.state.write([(m.S_BEGUN, float(self.cycle))])
         cmd = self.mem.command.try_read()
         if cmd is None:  # the parent is inside a write (preempted there, perhaps): last cycle's command
             cmd = self.last_cmd
         self.last_cmd = cmd
-        self.cycle += 1
         t0 = time.perf_counter()
         try:
             state = self.arm.read_state()

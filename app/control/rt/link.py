@@ -36,7 +36,7 @@ STOP_ACK_PERIODS = 50  # the child confirms a stop within a cycle; this is the g
 
 
 @contextlib.contextmanager
-def _std_streams_with_fds() -> Iterator[None]:
+def std_streams_with_fds() -> Iterator[None]:
     """Spawning passes ``sys.stderr``'s file descriptor to multiprocessing's resource tracker; a TUI
     that captures output replaces it with an object whose ``fileno()`` is -1, and the spawn fails ("bad
     value(s) in fds_to_keep"). The process's own stderr stands in while the child starts."""
@@ -92,7 +92,7 @@ class ServoLink:
     def start(self) -> ServoLink:
         """Spawn the child, which connects the arm; HardwareError with its reason when it cannot."""
         ctx = multiprocessing.get_context("spawn")  # fork would copy the parent's threads (EGL, torch)
-        with _std_streams_with_fds():
+        with std_streams_with_fds():
             return self._start(ctx)
 
     def _start(self, ctx: Any) -> ServoLink:
@@ -197,9 +197,9 @@ class ServoLink:
         with self._lock:
             self._stops += 1.0
             mem.command.write([(m.C_STOPS, self._stops), (m.C_MODE, m.IDLE)])
-            # the child's cycle once the request is written (read after the write: a preemption here
-            # makes it later, never earlier, than the cycle the stop landed in)
-            self.stop_requested_at_cycle = float(mem.state.read()[m.S_CYCLE])
+            # the child's cycle under way once the request is written (read after the write: a
+            # preemption here makes it later, never earlier); the stop lands in it or the next one
+            self.stop_requested_at_cycle = float(mem.state.read()[m.S_BEGUN])
         deadline = time.monotonic() + STOP_ACK_PERIODS * self.period_s + 0.05
         while mem.state.read()[m.S_STOPS_DONE] < self._stops:
             self._raise_if_dead()

@@ -29,11 +29,12 @@ S_ROBOT_MODE, S_SAFETY, S_PROGRAM, S_CONNECTED = 21, 22, 23, 24
 S_FAULTS, S_STREAMING, S_STOPS_DONE, S_STOP_CYCLE = 25, 26, 27, 28
 S_LATE_1MS, S_LATE_5MS, S_MAX_LATE, S_REALTIME = 29, 30, 31, 32
 S_BRAKES, S_READY = 33, 34
+S_BEGUN = 35  # the cycle under way, written as it starts (before it reads the command block)
 # the last HISTORY published states (a ring), so that a parent that read late still sees every cycle's
 # state in order (the collection labels frames by interpolating between them)
 STATE_FIELDS = slice(S_TIME, S_CONNECTED + 1)  # one state: time .. connected
 ENTRY = S_CONNECTED + 1 - S_TIME
-S_HISTORY_COUNT, S_HISTORY = 35, 36
+S_HISTORY_COUNT, S_HISTORY = 36, 37
 HISTORY = 64  # 128 ms at 500 Hz
 STATE_SIZE = S_HISTORY + HISTORY * ENTRY
 FAULT_TEXT_BYTES = 1024
