@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import cv2
 import numpy as np
-from common import machine_line
+from common import StealMeter, machine_line
 
 from app.cell_factory import guard_arm
 from app.config import load_profile
@@ -175,7 +175,9 @@ def main() -> None:
             vision.start()
         for mode in modes:
             before = 0 if vision is None else vision.inferences
+            steal = StealMeter()
             r = run(mode, emulator.host, args.seconds, not args.no_vision)
+            stolen = steal.share()
             if mode.startswith("twin"):
                 rate = r["inferences"] / args.seconds
             else:
@@ -192,6 +194,7 @@ def main() -> None:
                     else ""
                 )
                 + f"; parent loop p99 {parent['p99_error_ms']:.2f} ms, max {parent['max_late_ms']:.1f} ms"
+                + f"; CPU stolen by the host {stolen:.1%}"
             )
     finally:
         if vision is not None:

@@ -43,6 +43,28 @@ def twin_p0(profile: Any, object_name: str, data_root: Path | None = None) -> An
     return ensure_p0(profile, Paths(data_root=root), object_name)
 
 
+class StealMeter:
+    """The share of CPU time the hypervisor took from this VM (``steal`` in /proc/stat) between
+    ``start`` and ``share``: a servo period lost there is the host's, not the loop's."""
+
+    def __init__(self) -> None:
+        self._start = self._read()
+
+    @staticmethod
+    def _read() -> tuple[int, int]:
+        try:
+            with open("/proc/stat") as stat:
+                fields = [int(v) for v in stat.readline().split()[1:]]
+        except (OSError, ValueError):
+            return 0, 0
+        return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+    def share(self) -> float:
+        steal, total = self._read()
+        d_total = total - self._start[1]
+        return (steal - self._start[0]) / d_total if d_total > 0 else 0.0
+
+
 def machine_line() -> str:
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     return f"machine: {os.cpu_count()} CPU cores, no GPU; load average {load} (1, 5, 15 min)"
