@@ -16,7 +16,7 @@ from app.cell_factory import open_cell
 from app.config import load_profile
 from app.control.collection import offset_to_pose
 from app.control.grasping import TwinScene
-from app.control.grasping.view import object_corners
+from app.control.grasping.view import draw_in_view, object_corners
 from app.control.scenes import scene_index
 from app.control.trials.runner import TrialOptions, TrialRunner
 from app.errors import ConfigError
@@ -155,5 +155,32 @@ def test_an_arm_that_cannot_move_back_to_the_start_is_put_home_on_the_twin(profi
         monkeypatch.setattr(runner, "move_to", stuck_once)
         record = runner.run_one(0, TrialOptions(n=1, mode="blind", batch_id="stuck"))
         assert len(homes) == 1 and record.grasped
+    finally:
+        cell.close()
+
+
+def test_a_paper_placement_keeps_the_open_fingers_clear_of_the_clutter(profile, paths):
+    cluttered = profile.with_overrides(
+        {"trials": {"placement": "view"}, "scene": {"clutter_count": 3, "clutter_clearance_m": 0.04}}, "test"
+    )
+    p0 = ensure_p0(cluttered, paths, "cube")
+    cell = open_cell(cluttered, (96, 72))
+    try:
+        runner = TrialRunner(cell, cluttered, p0, None, None, None)
+        runner.move_to(offset_to_pose(p0.pose, np.array([0.0, 0.0, 0.12, 0.0])))
+        scene = TwinScene.of(cell.truth, p0, cluttered)
+        keep = scene.keep_clear()
+        assert keep is not None and len(keep.footprints) == 3
+        assert keep.radius_m >= cluttered.gripper.open_width_mm / 2e3  # the open fingers, not just the cube
+        view = scene.start_view()
+        size = cell.truth.object_size_m
+        # the clutter stands inside the view: a draw blind to it would land the fingers on it
+        blind = [draw_in_view(np.random.default_rng(k), view, size, 0.0, 0.005) for k in range(200)]
+        assert sum(not keep.clear_at(xy) for xy in blind) > 10
+        rng = np.random.default_rng(11)
+        for _ in range(100):
+            xy = np.asarray(scene.place(rng, 0.0, 0.0)["object_pose_in_base"])[:2]
+            for x, y, r in keep.footprints:
+                assert np.hypot(xy[0] - x, xy[1] - y) >= keep.radius_m + r, (xy, (x, y, r))
     finally:
         cell.close()

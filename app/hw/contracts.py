@@ -164,6 +164,11 @@ class GroundTruth(Protocol):
         object look, camera mount and sensor); the same ``k`` gives the same images."""
         ...
 
+    def clutter_footprints(self) -> list[tuple[float, float, float]]:
+        """(x, y, radius) in the base frame of each other thing on the table now: the discs that hold
+        them (a trial placement keeps the open fingers clear of them)."""
+        ...
+
 
 @dataclass
 class Cell:

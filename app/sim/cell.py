@@ -21,7 +21,7 @@ from app.hw.contracts import Cell
 from app.kinematics import JOINT_LIMITS_RAD
 from app.sim.clock import FastClock, RealtimeClock
 from app.sim.mjcf import object_quat_wxyz
-from app.sim.randomize import SceneDraw, draw_scene
+from app.sim.randomize import SceneDraw, draw_scene, static_clutter
 from app.sim.twin import TwinPhysics
 from app.sim.twin_arm import TwinArm
 from app.sim.twin_camera import TwinCamera
@@ -122,6 +122,15 @@ class TwinCell:
             self.arm.hold_joints(self.physics.arm_joints())
             self.gripper.teleport(self.profile.gripper.open_width_mm)
         self.clock.sleep(SETTLE_S)
+
+    def clutter_footprints(self) -> list[tuple[float, float, float]]:
+        """(x, y, radius) of each clutter item shown now: the drawn scene's, else the profile's own."""
+        items = (
+            self.scene_draw.clutter
+            if self.scene_draw is not None
+            else static_clutter(self.profile, self.seed)
+        )
+        return [(float(i.xy_m[0]), float(i.xy_m[1]), float(i.footprint_radius_m)) for i in items]
 
     def show_scene(self, k: int) -> SceneDraw:
         """Draw scene ``k`` of the profile's [randomize] ranges around the object where it stands and show

@@ -13,13 +13,15 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import Profile
-from app.control.grasping.view import PinholeView, draw_in_view
+from app.control.grasping.view import KeepClear, PinholeView, draw_in_view
 from app.control.p0 import P0
 from app.control.scenes import scene_index
 from app.geometry import invert, matrix_to_pose, pose_to_matrix, rot_z, yaw_of
 from app.hw.contracts import GroundTruth
 
 log = logging.getLogger(__name__)
+
+FINGER_PAD_M = 0.015  # an open finger reaches this far beyond half the opening (the pad and its bar)
 
 
 class TwinScene:
@@ -58,8 +60,9 @@ class TwinScene:
             dyaw = float(rng.uniform(-yaw_range, yaw_range)) if yaw_range > 0 else 0.0
             yaw = yaw_of(taught[:3, :3]) + dyaw
             xy = draw_in_view(
-                rng, self.start_view(), self.cell.object_size_m, yaw, self.profile.trials.view_margin_m
-            )
+                rng, self.start_view(), self.cell.object_size_m, yaw, self.profile.trials.view_margin_m,
+                keep_clear=self.keep_clear(),
+            )  # fmt: skip
             offset = xy - taught[:3, 3][:2]
         else:
             offset = rng.uniform(-offset_m, offset_m, size=2) if offset_m > 0 else np.zeros(2)
@@ -68,6 +71,24 @@ class TwinScene:
             yaw = yaw_of(taught[:3, :3]) + dyaw
         self.cell.place_object(taught[:3, 3][:2] + offset, yaw)
         return self.placement_record(offset, dyaw, where)
+
+    def keep_clear(self) -> KeepClear | None:
+        """The clutter the placement keeps the object and the open fingers clear of (None: none shown).
+
+        The disc is the object's (any yaw) or the open fingers' (half the opening plus a pad), whichever
+        is wider. A scene drawn per trial is drawn around the placed object and keeps clear by itself."""
+        footprints = self.cell.clutter_footprints()
+        if not footprints:
+            return None
+        size = np.asarray(self.cell.object_size_m, dtype=float)
+        g = self.profile.gripper
+        opening_m = (
+            (float(np.max(size[:2])) + g.open_margin_mm / 1e3)
+            if g.open_margin_mm > 0
+            else g.open_width_mm / 1e3
+        )
+        radius = max(float(np.hypot(size[0], size[1])) / 2, opening_m / 2 + FINGER_PAD_M)
+        return KeepClear(tuple(footprints), radius)
 
     def show_trial_scene(self, seed: int, index: int) -> int | None:
         """With ``randomize.per = "trial"``: draw trial ``index``'s scene from (``randomize.seed``, batch

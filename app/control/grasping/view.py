@@ -83,21 +83,43 @@ def object_corners(xy_m: np.ndarray, yaw_rad: float, size_m: np.ndarray, margin_
 
 def draw_in_view(
     rng: np.random.Generator, view: PinholeView, size_m: np.ndarray, yaw_rad: float, margin_m: float,
-    table_z_m: float = 0.0,
+    table_z_m: float = 0.0, keep_clear: KeepClear | None = None,
 ) -> np.ndarray:  # fmt: skip
-    """An (x, y) drawn uniformly over where the object (at ``yaw_rad``) lies fully inside the view."""
+    """An (x, y) drawn uniformly over where the object (at ``yaw_rad``) lies fully inside the view and,
+    with ``keep_clear``, where the disc it needs (the object and the open fingers) meets no clutter."""
     lo, hi = view.footprint_box(table_z_m)
     for _ in range(MAX_DRAWS):
         xy = rng.uniform(lo, hi)
+        if keep_clear is not None and not keep_clear.clear_at(xy):
+            continue
         corners = object_corners(xy, yaw_rad, size_m, margin_m)
         corners[:, 2] += table_z_m
         if view.sees_all(corners):
             return xy
+    clutter = f" clear of the {len(keep_clear.footprints)} clutter items" if keep_clear else ""
     raise ConfigError(
         f"no place on the table keeps the object ({np.round(np.asarray(size_m) * 1e3).tolist()} mm) fully "
-        f"inside the camera's view from the start pose after {MAX_DRAWS} draws: raise trials.start_height_m, "
-        "lower trials.view_margin_m, or place with trials.placement = 'near'"
+        f"inside the camera's view from the start pose{clutter} after {MAX_DRAWS} draws: raise "
+        "trials.start_height_m, lower trials.view_margin_m or the clutter count, or place with "
+        "trials.placement = 'near'"
     )
+
+
+@dataclass(frozen=True)
+class KeepClear:
+    """Placements whose disc of ``radius_m`` (the object and the open fingers around it) stays ``gap_m``
+    clear of every clutter footprint (x, y, radius): a grasp that lands its fingers on a neighbour fails
+    for the scene's sake, not vision's."""
+
+    footprints: tuple[tuple[float, float, float], ...]
+    radius_m: float
+    gap_m: float = 0.005
+
+    def clear_at(self, xy_m: np.ndarray) -> bool:
+        for x, y, r in self.footprints:
+            if float(np.hypot(xy_m[0] - x, xy_m[1] - y)) < self.radius_m + r + self.gap_m:
+                return False
+        return True
 
 
 def camera_in_flange(mount_offset_m: np.ndarray, tilt_deg: float) -> np.ndarray:
