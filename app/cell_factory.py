@@ -3,8 +3,8 @@
 Every cell's arm is the one guarded arm (``app.control.motion.GuardedArm``: the stop latch and the safety
 filter in front of the driver), built here once from the profile; every front end moves through it.
 
-- ``kind = "sim"``: the MuJoCo twin (``app.sim.build_twin_cell``) behind the contracts; the ``TwinCell``
-  (object pose, teleports, scene) stays reachable as ``cell.twin``.
+- ``kind = "sim"``: the MuJoCo twin (``build_twin``) behind the contracts; the ``TwinCell`` (object pose,
+  teleports, scene) stays reachable as ``cell.twin``.
 - ``kind = "real"``: the UR5e over RTDE, the RG6 over Modbus TCP and the camera, connected in that order
   with the cell's ``MonotonicClock`` (the clock the drivers stamp states and frames with). A device that
   does not connect raises an error naming the device and its address, after closing what was opened.
@@ -115,9 +115,7 @@ def open_cell(
     """The twin (rendering at ``image_size_px``, default the camera's) or the connected real cell, its
     arm guarded; ``stop_event`` is the stop latch's (a set event stops the arm and drops setpoints)."""
     if profile.kind == "sim":
-        from app.sim import build_twin_cell
-
-        twin = build_twin_cell(profile, profile.scene.seed, image_size_px=image_size_px)
+        twin = build_twin(profile, profile.scene.seed, image_size_px=image_size_px)
         return OpenedCell(
             arm=guard_arm(twin.arm, profile, stop_event),
             gripper=twin.gripper,
@@ -139,6 +137,23 @@ def open_cell(
     log.info("real cell open: %s", ", ".join(f"{n} {device_address(profile, n)}" for n in REAL_DEVICES))
     opened["arm"] = guard_arm(opened["arm"], profile, stop_event)
     return OpenedCell(clock=MonotonicClock(), kind="real", **opened)
+
+
+def build_twin(
+    profile: Profile, seed: int | None = None, image_size_px: tuple[int, int] | None = None
+) -> TwinCell:
+    """The twin cell of ``profile`` (``app.sim.build_twin_cell``); with ``arm.servo_process`` on the
+    real-time clock, its physics and the 500 Hz servo loop in the servo process, as the real cell's loop
+    (``app.control.rt.twin_cell``)."""
+    if profile.arm.servo_process and profile.sim.clock == "realtime":
+        from app.control.rt.twin_cell import build_servo_twin_cell
+
+        seed = int(profile.scene.seed if seed is None else seed)
+        size = image_size_px or (profile.camera.width_px, profile.camera.height_px)
+        return build_servo_twin_cell(profile, seed, (int(size[0]), int(size[1])))
+    from app.sim import build_twin_cell
+
+    return build_twin_cell(profile, seed, image_size_px=image_size_px)
 
 
 def device_address(profile: Profile, name: str) -> str:

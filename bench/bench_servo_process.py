@@ -8,7 +8,8 @@ streams 640 x 480 frames at 30 fps and a shipped model runs inference on the new
 - ``process``: ``arm.servo_process = true``; the periods are the servo process's own (its stats).
 - ``twin-inprocess`` / ``twin-process``: the same on the real-time twin (no emulator): its own wrist
   camera streams 640 x 480 at 30 fps and the model infers on it; in ``twin-process`` the physics and the
-  servo loop run in the servo process (app/sim/twin_servo.py), in ``twin-inprocess`` in this interpreter.
+  servo loop run in the servo process (app/control/rt/twin_cell.py), in ``twin-inprocess`` in this
+  interpreter.
 
     python bench/bench_servo_process.py --seconds 60 [--modes inprocess,process,twin-inprocess,twin-process]
 """
@@ -29,7 +30,7 @@ import cv2
 import numpy as np
 from common import StealMeter, machine_line
 
-from app.cell_factory import guard_arm
+from app.cell_factory import build_twin, guard_arm
 from app.config import load_profile
 from app.hw.ur5e import UR5eArm
 from app.learn.inference import predict_stored
@@ -96,7 +97,7 @@ def run(mode: str, host: str, seconds: float, with_vision: bool) -> dict:
             {"sim": {"clock": "realtime"}, "arm": {"servo_process": in_child}, "camera": VISION_CAMERA},
             reason="bench: the twin with a 640 x 480 camera at 30 fps",
         )
-        twin = build_twin_cell(profile)
+        twin = build_twin(profile)
         driver = twin.arm
         if with_vision:
             twin_vision = Vision(twin)

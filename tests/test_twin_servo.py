@@ -1,7 +1,7 @@
-"""The twin with its physics in the servo process (app/sim/twin_servo.py, app/control/rt/twin_driver.py):
-the same servo loop as the real cell's, fed through the same link; this side mirrors every tick for the
-camera and the ground truth. It keeps its period while this interpreter is busy, moves and grasps as the
-in-process twin does, shows world edits, and latches a refused setpoint without dying."""
+"""The twin with its physics in the servo process (app/control/rt/twin_cell.py, twin_driver.py): the same
+servo loop as the real cell's, fed through the same link; this side mirrors every tick for the camera and
+the ground truth. It keeps its period while this interpreter is busy, moves and grasps as the in-process
+twin does, shows world edits, and latches a refused setpoint without dying."""
 
 from __future__ import annotations
 
@@ -12,13 +12,12 @@ import time
 import numpy as np
 import pytest
 
-from app.cell_factory import guard_arm, open_cell
+from app.cell_factory import build_twin, guard_arm, open_cell
 from app.config import load_profile
 from app.control.motion.cartesian import CartesianMotion
 from app.control.rt import shared as m
+from app.control.rt.twin_cell import ServoTwinCell
 from app.errors import HardwareError
-from app.sim import build_twin_cell
-from app.sim.twin_servo import ServoTwinCell
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
@@ -32,7 +31,7 @@ def _profile(**changes):
 
 @pytest.fixture()
 def cell():
-    twin = build_twin_cell(_profile(), image_size_px=(160, 120))
+    twin = build_twin(_profile(), image_size_px=(160, 120))
     yield twin
     twin.close()
 

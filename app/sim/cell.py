@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,7 +29,6 @@ from app.sim.twin_gripper import TwinGripper
 
 if TYPE_CHECKING:
     from app.sim.mirror import MirrorClock
-    from app.sim.twin_servo import GripperLink, TwinServoLink
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +38,9 @@ SETTLE_S = 0.05  # after a teleport, let contacts and servos settle this long
 @dataclass
 class TwinCell:
     physics: TwinPhysics
-    arm: TwinArm | TwinServoLink  # the latter: physics in the servo process (app/sim/twin_servo.py)
-    gripper: TwinGripper | GripperLink
+    # or, with the physics in the servo process, its link and gripper link (app/control/rt/twin_cell.py)
+    arm: TwinArm | Any
+    gripper: TwinGripper | Any
     camera: TwinCamera
     clock: FastClock | RealtimeClock | MirrorClock
     profile: Profile
@@ -161,8 +161,8 @@ class TwinCell:
 def build_twin_cell(
     profile: Profile, seed: int | None = None, image_size_px: tuple[int, int] | None = None
 ) -> TwinCell:
-    """The twin cell of ``profile`` (its [sim] clock decides fast or real-time; with the real-time clock
-    and ``arm.servo_process`` the physics and the servo loop run in the servo process, app/sim/twin_servo.py).
+    """The twin cell of ``profile`` (its [sim] clock decides fast or real-time), all in this process;
+    ``app.cell_factory.build_twin`` puts the physics in the servo process when the profile asks.
 
     ``seed`` (default ``scene.seed``) fixes textures and camera noise; with the fast clock a run
     repeats exactly. ``image_size_px`` (width, height) renders smaller images than the profile's
@@ -172,10 +172,6 @@ def build_twin_cell(
     seed = int(profile.scene.seed if seed is None else seed)
     size = image_size_px or (profile.camera.width_px, profile.camera.height_px)
     size = (int(size[0]), int(size[1]))
-    if profile.arm.servo_process and profile.sim.clock == "realtime":  # as on the real cell
-        from app.sim.twin_servo import build_servo_twin_cell
-
-        return build_servo_twin_cell(profile, seed, size)
     session = draw_scene(profile, 0) if profile.randomize.per != "off" else None
     physics = TwinPhysics(profile, size, seed, session.object_scale if session else 1.0)
     clock = RealtimeClock(physics) if profile.sim.clock == "realtime" else FastClock(physics)

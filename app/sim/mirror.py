@@ -16,8 +16,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from app.control.rt.world import SLOTS, WorldRing
 from app.errors import HardwareError
+from app.sim.world_ring import SLOTS, WorldRing
 
 log = logging.getLogger(__name__)
 

@@ -7,13 +7,13 @@ lock is ever held across processes, so a killed parent can never block the child
 
 from __future__ import annotations
 
-import time
 from multiprocessing import shared_memory
 
 import numpy as np
 
 from app.hw import ur5e_probe as probe
 from app.hw.contracts import ArmState
+from app.hw.seqlock import SeqBlock, Values
 
 # command block (parent -> child)
 C_SEQ, C_MODE, C_STOPS, C_HEARTBEAT, C_TARGET_SEQ = 0, 1, 2, 3, 4
@@ -51,44 +51,6 @@ def code_of(name: str, names: tuple[str, ...]) -> float:
 def name_of(code: float, names: tuple[str, ...]) -> str:
     i = int(code)
     return names[i] if 0 <= i < len(names) else "UNKNOWN"
-
-
-Values = list[tuple[int | slice, "float | np.ndarray"]]
-
-
-class SeqBlock:
-    """A float64 block with a seqlock: ``write`` (one writer) and ``read`` (consistent copies)."""
-
-    def __init__(self, array: np.ndarray) -> None:
-        self.a = array
-
-    def write(self, values: Values) -> None:
-        """``values``: (index or slice, value) pairs (a list: slices are no dict keys before 3.12)."""
-        a = self.a
-        a[0] += 1.0  # odd: a write is under way
-        for key, value in values:
-            a[key] = value
-        a[0] += 1.0
-
-    def try_read(self, attempts: int = 3) -> np.ndarray | None:
-        """A consistent copy, or None when the writer was inside the block each time (the servo loop
-        uses its previous copy then: it never waits for the parent, which may be preempted mid-write)."""
-        for _ in range(attempts):
-            before = self.a[0]
-            copy = self.a.copy()
-            if before % 2 == 0 and self.a[0] == before:
-                return copy
-        return None
-
-    def read(self, timeout_s: float = 0.05) -> np.ndarray:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            before = self.a[0]
-            copy = self.a.copy()
-            if before % 2 == 0 and self.a[0] == before:
-                return copy
-            if time.monotonic() > deadline:  # a writer died mid-write: the copy is the best there is
-                return copy
 
 
 class ServoMemory:

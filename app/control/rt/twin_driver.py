@@ -3,9 +3,9 @@
 The child builds the twin's physics from the whole profile (same model, seed and drawn session scene as
 the parent's copy), with the twin's arm and gripper on it. Its ``wait_period`` sleeps until the next
 period boundary of the wall clock, steps physics one period and publishes the tick to the world ring
-(``world.py``); so the 500 Hz servo loop and the physics it drives share nothing with the parent's
-interpreter, where the camera renders and the network infers. The parent edits the world (places the
-object, teleports the arm, draws a scene, moves the gripper) by requests between cycles: ``handle``.
+(``app/sim/world_ring.py``); so the 500 Hz servo loop and the physics it drives share nothing with the
+parent's interpreter, where the camera renders and the network infers. The parent edits the world
+(places the object, teleports the arm, draws a scene, moves the gripper) by requests between cycles.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from app.config.schema import Profile
-from app.control.rt.world import WorldRing, notify
 from app.errors import AppError, HardwareError
 from app.hw.contracts import ArmState
+from app.sim.world_ring import WorldRing, notify
 
 log = logging.getLogger(__name__)
 

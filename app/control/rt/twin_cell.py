@@ -1,5 +1,7 @@
 """The twin with its physics in the servo process: ``build_servo_twin_cell(profile)`` (issue #17).
 
+Built by ``app.cell_factory.build_twin`` when the profile asks for it.
+
 With ``[arm] servo_process = true`` and the real-time clock, the twin runs as the real cell does: the
 500 Hz loop (Ruckig follower -> the safety filter -> servo) in its own process, which here also owns
 the physics it drives (``app/control/rt/twin_driver.py``), so rendering, inference and the UI in this
@@ -22,7 +24,6 @@ import numpy as np
 from app.config.schema import Profile
 from app.control.rt.link import ServoLink, std_streams_with_fds
 from app.control.rt.twin_driver import TwinServoSpec
-from app.control.rt.world import WorldRing
 from app.errors import HardwareError
 from app.hw.contracts import GripperState
 from app.sim.cell import SETTLE_S, TwinCell
@@ -31,6 +32,7 @@ from app.sim.randomize import SceneDraw, draw_scene
 from app.sim.twin import TwinPhysics
 from app.sim.twin_camera import TwinCamera
 from app.sim.twin_gripper import check_command
+from app.sim.world_ring import WorldRing
 
 log = logging.getLogger(__name__)
 

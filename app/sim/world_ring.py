@@ -18,7 +18,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from app.control.rt.shared import SeqBlock
+from app.hw.seqlock import SeqBlock
 
 SLOTS = 256  # 0.5 s at 500 Hz: a parent preempted that long still sees every tick
 HEADER = 2  # [newest tick, nq]
