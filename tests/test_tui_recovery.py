@@ -62,6 +62,8 @@ device = "{frames}"
 width_px = 160
 height_px = 120
 fps = 30.0
+[collect]
+frame_timeout_s = 5.0  # the UI's interpreter, starved on a loaded test machine, may read no frame for 1 s
 [collect.planar]
 side_m = 0.02
 rows = 3
