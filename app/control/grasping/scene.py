@@ -77,6 +77,8 @@ class TwinScene:
 
         The disc is the object's (any yaw) or the open fingers' (half the opening plus a pad), whichever
         is wider. A scene drawn per trial is drawn around the placed object and keeps clear by itself."""
+        if self.profile.randomize.per == "trial":
+            return None
         footprints = self.cell.clutter_footprints()
         if not footprints:
             return None
