@@ -2,14 +2,15 @@
 
     python bench/bench_collect.py [--family cone] [--samples 2750] [--periods 0,0.01,0.02]
                                   [--realtime-samples 150] [--profile bench-paper]
-                                  [--randomize segment]
+                                  [--randomize segment] [--transit teleport]
 
 - fast clock (as fast as the CPU): the family's paper-sized dataset, once per control period in
   ``--periods`` (each sets collect.twin_control_period_s: 0 = motion.period_s, the real UR's 2 ms;
   0.02 = the collection default on the twin's fast clock);
 - real-time clock (paced like the real camera, 30 fps): ``--realtime-samples`` samples.
 ``--profile`` picks the scene (``bench-paper``: shadows, fabric table, clutter, the C920-like camera) and
-``--randomize segment`` draws a new scene for every segment. Prints one line per run and a JSON summary.
+``--randomize segment`` draws a new scene for every segment; ``--transit teleport`` puts the arm at each
+segment's start instead of moving it there (``collect.twin_transit``). Prints one line per run and a JSON summary.
 Timings depend on the machine and its load.
 """
 
@@ -86,9 +87,13 @@ def main() -> int:
     )
     parser.add_argument("--profile", default="sim", help="the scene and camera (a profile name or file)")
     parser.add_argument("--randomize", default="off", choices=("off", "session", "segment"))
+    parser.add_argument(
+        "--transit", default="move", choices=("move", "teleport"), help="collect.twin_transit (fast clock)"
+    )
     args = parser.parse_args()
     base = load_profile(args.profile).with_overrides(
-        {"randomize": {"per": args.randomize}}, reason="bench_collect --randomize"
+        {"randomize": {"per": args.randomize}, "collect": {"twin_transit": args.transit}},
+        reason="bench_collect --randomize / --transit",
     )
     samples = args.samples or family_config(base.collect, args.family).samples
     runs = []

@@ -48,9 +48,9 @@ class TruthRecorder:
         return i
 
 
-def run_collection(tmp_path, clock, family, samples):
+def run_collection(tmp_path, clock, family, samples, collect_extra=""):
     # the UR's own 500 Hz cycle (not the collection's faster 50 Hz twin default): one cycle late = 2 ms
-    path = write_profile(tmp_path, clock, collect_top="twin_control_period_s = 0.0")
+    path = write_profile(tmp_path, clock, collect_top="twin_control_period_s = 0.0\n" + collect_extra)
     profile = collection_profile(load_profile(path))
     assert profile.motion.period_s == 0.002
     cell = build_twin_cell(profile, image_size_px=render_size_px(profile))
@@ -64,7 +64,8 @@ def run_collection(tmp_path, clock, family, samples):
     finally:
         writer.close(end=True)
         cell.close()
-    return result, open_dataset(tmp_path / "run"), truth, p0, cell.arm.period_s
+    run_s = cell.clock.now()
+    return result, open_dataset(tmp_path / "run"), truth, p0, run_s
 
 
 def test_fast_clock_labels_close_on_p0_and_match_the_truth_at_the_frame_instant(tmp_path):
@@ -94,6 +95,22 @@ def test_fast_clock_labels_close_on_p0_and_match_the_truth_at_the_frame_instant(
     seq, seg = np.array([r["frame_seq"] for r in ds.rows]), ds.labels["segment"]
     assert np.all(np.diff(seq)[np.diff(seg) == 0] == 1)  # every frame of a segment is stored, none twice
     assert late[1] == moving and late[3] == moving
+
+
+def test_teleport_transits_keep_every_label_true_and_take_less_cell_time(tmp_path):
+    (tmp_path / "move").mkdir()
+    (tmp_path / "teleport").mkdir()
+    _, moved_ds, _, _, moved_s = run_collection(tmp_path / "move", "fast", "cone", 120)
+    result, ds, truth, p0, teleport_s = run_collection(
+        tmp_path / "teleport", "fast", "cone", 120, 'twin_transit = "teleport"'
+    )
+    assert result.complete and len(ds) == 120 and check_dataset(ds.dir).ok
+    assert len(set(ds.labels["segment"])) == len(set(moved_ds.labels["segment"]))  # the same segments
+    for row in ds.rows:
+        i = truth.index_at(row["frame_timestamp_s"])
+        err_m, err_rad = label_error_against(row, truth.poses[i], p0.pose)
+        assert err_m <= TRUTH_TOL_M and err_rad <= TRUTH_TOL_RAD, (row["index"], err_m, err_rad)
+    assert teleport_s < 0.8 * moved_s, (teleport_s, moved_s)  # the transits' cell time is gone
 
 
 def test_realtime_clock_labels_interpolate_between_state_reads(tmp_path):

@@ -355,6 +355,10 @@ class CollectConfig:
     twin_control_period_s: float = num(
         0.02, 0.0, 0.02, "twin fast clock: control period while collecting (0 = motion.period_s, 500 Hz)"
     )
+    twin_transit: str = choice(
+        "move", ("move", "teleport"), "twin fast clock: reach each segment's start by a move, or by a "
+        "teleport of the arm (no frame is kept between segments either way; the real cell always moves)",
+    )  # fmt: skip
     camera_fps: float = num(
         0.0, 0.0, 120.0, "frames kept per second while collecting (0 = camera.fps): fewer per segment, "
         "so more segments (scenes, start poses) for the same samples; the twin renders at this rate, a "

@@ -159,6 +159,10 @@ class GroundTruth(Protocol):
         """Put the arm back at its home joints (the twin's stand-in for an operator recovering it)."""
         ...
 
+    def set_joints(self, joints_rad: Any, settle_s: float = ...) -> None:
+        """Teleport the arm to ``joints_rad`` at rest, then let the scene settle ``settle_s``."""
+        ...
+
     def show_scene(self, k: int) -> Any:
         """Draw scene ``k`` of the profile's ``[randomize]`` ranges and show it (lights, table, clutter,
         object look, camera mount and sensor); the same ``k`` gives the same images."""

@@ -21,8 +21,8 @@ import numpy as np
 from app.config.schema import Profile, SceneConfig
 from app.control.p0 import P0
 from app.errors import PlanningError
-from app.geometry import invert, pose_to_matrix, yaw_of
-from app.kinematics import inverse
+from app.geometry import pose_to_matrix, yaw_of
+from app.kinematics.tcp import joints_for_tcp
 from app.workflows.dry_run_report import outside_box
 from app.workflows.p0_store import p0_path, read_p0_file, save_p0
 
@@ -132,13 +132,6 @@ def stage_p0(data_root: Path, object_name: str, folder: Path, twin_object: str) 
     return p0, f"the real cell's P0 {path} (taught {p0.taught_at}, {p0.method})"
 
 
-def joints_for(pose: np.ndarray, q_near: Any, tcp_offset_m: Any) -> np.ndarray:
-    """The arm's joints for a TCP pose, on the IK branch nearest ``q_near`` (PlanningError: none)."""
-    t_flange_tcp = np.eye(4)
-    t_flange_tcp[:3, 3] = tcp_offset_m
-    return inverse(pose_to_matrix(pose) @ invert(t_flange_tcp), np.asarray(q_near, dtype=float))
-
-
 def grasp_pose(p0: P0) -> np.ndarray:
     """Where the grasp closes: P0 moved ``grasp_depth_m`` along the tool z axis."""
     t = pose_to_matrix(p0.pose)
@@ -156,7 +149,7 @@ def check_planned(
         if outside_box(pose[:3], profile.safety)[0]:
             outside.append({"pose": name, "tcp": np.round(pose[:3], 4).tolist()})
         try:
-            joints.append(joints_for(pose, q_near, profile.arm.tcp_offset_m))
+            joints.append(joints_for_tcp(pose, q_near, profile.arm.tcp_offset_m))
         except PlanningError as exc:
             unreachable.append({"pose": name, "why": str(exc)})
     text = [f"{len(poses)} poses checked: {len(outside)} outside the box, {len(unreachable)} out of reach"]

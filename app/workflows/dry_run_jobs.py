@@ -19,13 +19,13 @@ from app.control.collection import family_config, offset_to_pose
 from app.control.collection.trajectories import iter_segments, segments_per_pass
 from app.control.p0 import P0
 from app.errors import AppError, ConfigError, DatasetError, ModelError
+from app.kinematics.tcp import joints_for_tcp
 from app.workflows.collect import collect_dataset
 from app.workflows.dataset_runs import collection_profile, render_size_px
 from app.workflows.dry_run import (
     check_planned,
     dry_run_folder,
     grasp_pose,
-    joints_for,
     stage_p0,
     stand_in,
     twin_notes,
@@ -151,7 +151,7 @@ def dry_run_teach(
 
     def body(job: Job, cell: OpenedCell) -> dict[str, Any]:
         if job.p0 is not None:
-            q = job.p0.joints_rad or joints_for(
+            q = job.p0.joints_rad or joints_for_tcp(
                 job.p0.pose, job.twin.arm.home_joints_rad, job.twin.arm.tcp_offset_m
             )
             cell.twin.set_joints(np.asarray(q, dtype=float))
@@ -162,7 +162,7 @@ def dry_run_teach(
         job.used_p0, q_p0 = done.p0, np.asarray(done.p0.joints_rad, dtype=float)
         job.planned = check_planned([("P0", done.p0.pose), ("grasp", grasp_pose(done.p0))], job.twin, q_p0)
         if not job.planned["out_of_reach"]:  # the descent's end: do the fingers reach the table?
-            cell.twin.set_joints(joints_for(grasp_pose(done.p0), q_p0, job.twin.arm.tcp_offset_m))
+            cell.twin.set_joints(joints_for_tcp(grasp_pose(done.p0), q_p0, job.twin.arm.tcp_offset_m))
         return {"text": f"P0 saved to {done.path} ({done.p0.method})", "p0_file": str(done.path)}
 
     return _run(_job("teach", real, paths, object_name), body)

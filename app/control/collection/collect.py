@@ -50,9 +50,11 @@ from app.dataset.reader import open_dataset
 from app.errors import ConfigError
 from app.geometry import pose_to_matrix, rotation_angle_between
 from app.hw.contracts import Cell
+from app.kinematics.tcp import joints_for_tcp
 
 log = logging.getLogger(__name__)
 
+TELEPORT_SETTLE_S = 0.05  # after a teleport, beyond what a frame's latency and exposure reach back
 AT_START_M = 2e-4  # closer than this to a segment's start: no transit move needed
 AT_START_RAD = 2e-3
 RESUME_MIN_REMAINING_M = 1e-3  # a resumed segment with less left than this is skipped
@@ -253,7 +255,10 @@ class _Run:
         start_pose = offset_to_pose(p0_pose, seg.start)
         self._show_segment_scene(seed, seg.segment_id)
         if not _near(self.safe_arm.stream_start_pose(), start_pose):
-            self.transit.move_to(start_pose)
+            if self.teleport:
+                self._teleport_to(start_pose)
+            else:
+                self.transit.move_to(start_pose)
             if self.halt.is_set():
                 return False
         self.segment_id = seg.segment_id
@@ -266,6 +271,26 @@ class _Run:
         self.sink.raise_if_failed()
         self.report(force=False)
         return True
+
+    @property
+    def teleport(self) -> bool:
+        """``collect.twin_transit = "teleport"`` on the twin's fast clock (never on a real-time clock,
+        where the arm is watched as it moves, nor on the real cell)."""
+        return (
+            self.profile.collect.twin_transit == "teleport"
+            and self.cell.truth is not None
+            and not self.cell.clock.realtime
+        )
+
+    def _teleport_to(self, pose: np.ndarray) -> None:
+        """The arm put at ``pose`` at rest (its joints on the branch nearest the present ones), then the
+        scene settles longer than a frame's latency and exposure reach back: no kept frame shows the jump."""
+        self._stop_arm()
+        state = self.safe_arm.read_state()
+        q = joints_for_tcp(pose, state.joints_rad, self.profile.arm.tcp_offset_m)
+        cam = self.profile.camera
+        reach_back_s = cam.sim_latency_s + cam.exposure_time_s + 1.0 / cam.fps
+        self.cell.truth.set_joints(q, settle_s=TELEPORT_SETTLE_S + reach_back_s)
 
     # --- pauses to vary the scene --------------------------------------------------------------------
 
