@@ -10,7 +10,8 @@
 - real-time clock (paced like the real camera, 30 fps): ``--realtime-samples`` samples.
 ``--profile`` picks the scene (``bench-paper``: shadows, fabric table, clutter, the C920-like camera) and
 ``--randomize segment`` draws a new scene for every segment; ``--transit teleport`` puts the arm at each
-segment's start instead of moving it there (``collect.twin_transit``). Prints one line per run and a JSON summary.
+segment's start instead of moving it there (``collect.twin_transit``). Prints one line per run and a
+JSON summary.
 Timings depend on the machine and its load.
 """
 

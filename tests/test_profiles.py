@@ -280,3 +280,16 @@ def test_with_overrides_keeps_every_other_value_of_every_shipped_profile():
         assert dataclasses.replace(over, scene=profile.scene, source_hash="", source_overrides=()) == (
             dataclasses.replace(profile, source_hash="")
         ), path.name
+
+
+def test_a_profile_pickles_whole_with_its_family_train_tables():
+    """The servo process receives a whole profile: every section class, TrainOverrides (made with
+    make_dataclass) included, is found by pickle under its ``__module__``."""
+    import pickle
+
+    from app.config.schema import TrainOverrides
+
+    profile = load_profile("sim")
+    assert pickle.loads(pickle.dumps(profile)) == load_profile("sim")
+    assert type(profile.family_train.cone_rot) is TrainOverrides
+    assert pickle.loads(pickle.dumps(profile.family_train.cone_rot)) == profile.family_train.cone_rot

@@ -9,24 +9,19 @@ dataset holds ``n`` samples. No printing: progress goes to ``progress_cb``, a se
 the arm to rest and returns (the dataset stays valid and resumable). Called by the CLI and the TUI.
 
 Resuming: the writer's last complete sample names its segment and pose; the run replans the same
-family (same seed), moves back to that pose and continues that segment to its end, then goes on.
+family (same seed), moves back to that pose and continues that segment to its end, then goes on
+(``run_plan.py``).
 
-Varying the scene (``collect.vary_every_segments = N`` > 0, for the real cell, where the scene cannot be
-drawn per segment as on the twin): the run is cut into *passes* of N segments (pass k holds the segment
-ids (k-1)N .. kN-1, so a resumed run keeps the same passes). Before each pass but the run's first, the
-arm is brought to rest (the move finished, the stream stopped), every sample so far is written and synced,
-and ``on_vary(VaryPrompt)`` blocks until the operator has changed the lighting or the clutter: True goes
-on (the next move starts from the measured pose), False stops the run there, resumable as after a stop.
+Varying the scene (``collect.vary_every_segments = N`` > 0, the real cell): the run pauses between passes
+of N segments for ``on_vary(VaryPrompt)`` (``vary.py``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,40 +29,47 @@ import numpy as np
 
 from app.config.schema import MotionConfig, Profile
 from app.control.collection.capture import FrameCapture, RateMeter, SampleSink
+from app.control.collection.run_plan import (
+    RESUME_MIN_REMAINING_M,
+    _near,
+    capture_motion_cfg,
+    plan_run,
+    resume_point,
+)
 from app.control.collection.trajectories import (
     Segment,
     check_region_in_workspace,
     family_config,
-    iter_segments,
     offset_to_pose,
-    pose_to_offset,
     region_of,
 )
+from app.control.collection.vary import VaryCallback, VaryPauses, VaryPrompt, check_vary
 from app.control.motion import CartesianMotion, guarded_arm
 from app.control.p0 import P0
 from app.control.scenes import scene_index
-from app.dataset.reader import open_dataset
-from app.errors import ConfigError
-from app.geometry import pose_to_matrix, rotation_angle_between
 from app.hw.contracts import Cell
 from app.kinematics.tcp import joints_for_tcp
+
+__all__ = [
+    "RESUME_MIN_REMAINING_M",
+    "CollectProgress",
+    "CollectResult",
+    "ProgressCallback",
+    "VaryCallback",
+    "VaryPrompt",
+    "capture_motion_cfg",
+    "check_vary",
+    "collect",
+    "plan_run",
+    "resume_point",
+]
 
 log = logging.getLogger(__name__)
 
 TELEPORT_SETTLE_S = 0.05  # after a teleport, beyond what a frame's latency and exposure reach back
-AT_START_M = 2e-4  # closer than this to a segment's start: no transit move needed
-AT_START_RAD = 2e-3
-RESUME_MIN_REMAINING_M = 1e-3  # a resumed segment with less left than this is skipped
-RESUME_MIN_REMAINING_RAD = 0.01
 PROGRESS_INTERVAL_S = 0.1
-STEP_MARGIN = 0.9  # speeds stay this far under the safety filter's per-cycle step limits
-AT_REST_MPS = 1e-3  # before a vary pause: the measured TCP speed is below this ...
-AT_REST_RADPS = 0.01
-AT_REST_TIMEOUT_S = 2.0  # ... or this much cell time has passed since the stop (then a warning)
 
 ProgressCallback = Callable[["CollectProgress"], None]
-VaryCallback = Callable[["VaryPrompt"], bool]
-VARY_WHAT = "change the lighting or move the clutter; keep the object and the camera where they are"
 
 
 @dataclass(frozen=True)
@@ -80,33 +82,6 @@ class CollectProgress:
     rate_sps: float  # labelled samples per wall second, this call
     eta_s: float | None
     paused: bool = False  # waiting for the operator to vary the scene (the arm at rest)
-
-
-@dataclass(frozen=True)
-class VaryPrompt:
-    """What ``on_vary`` is asked at a pause between two passes (the arm at rest, the samples on disk)."""
-
-    next_pass: int  # 1-based: the pass that starts when the operator goes on
-    passes: int | None  # the run's passes as estimated from the samples per segment so far
-    segment_id: int  # the first segment of that pass
-    samples: int  # in the dataset
-    target: int
-    every_segments: int
-
-    @property
-    def pass_text(self) -> str:
-        """``"pass 3 of about 7"`` (or ``"pass 3"`` before any estimate)."""
-        if self.passes is None:
-            return f"pass {self.next_pass}"
-        return f"pass {self.next_pass} of about {self.passes}"
-
-    @property
-    def text(self) -> str:
-        """The request without how to answer it (each front end adds its keys)."""
-        return (
-            f"Vary the scene before {self.pass_text} ({self.samples}/{self.target} samples so far, "
-            f"one pass every {self.every_segments} segments): {VARY_WHAT}."
-        )
 
 
 @dataclass(frozen=True)
@@ -130,67 +105,9 @@ class CollectResult:
         return dataclasses.asdict(self)
 
 
-def capture_motion_cfg(
-    motion: MotionConfig, safety: Any, period_s: float, speed_mps: float, rot_speed_radps: float
-) -> MotionConfig:
-    """The profile's motion limits with the speed capped for one kind of move, and below the safety
-    filter's per-cycle step limits at the arm's period (a longer period allows less speed)."""
-    step_speed = STEP_MARGIN * safety.max_step_m / period_s
-    step_rot_speed = STEP_MARGIN * safety.max_step_rad / period_s
-    return dataclasses.replace(
-        motion,
-        max_speed_mps=min(motion.max_speed_mps, speed_mps, step_speed),
-        max_rot_speed_radps=min(motion.max_rot_speed_radps, rot_speed_radps, step_rot_speed),
-    )
-
-
-def resume_point(writer: Any) -> tuple[int, np.ndarray] | None:
-    """(segment id, TCP pose) of the writer's last complete sample, None for an empty dataset."""
-    if writer.count == 0:
-        return None
-    last = open_dataset(writer.dir).rows[-1]
-    return int(last["segment"]), np.array(last["tcp_pose_in_base"], dtype=float)
-
-
-def plan_run(
-    family: str, cfg: Any, p0_pose: np.ndarray, seed: int, resume: tuple[int, np.ndarray] | None
-) -> Iterator[Segment]:
-    """The run's segments; after a stop, the interrupted segment continues from the last sample."""
-    if resume is None:
-        yield from iter_segments(family, cfg, seed)
-        return
-    segment_id, pose = resume
-    segments = iter_segments(family, cfg, seed, from_id=segment_id)
-    first = next(segments)
-    rest = dataclasses.replace(first, start=pose_to_offset(p0_pose, pose))
-    remaining_m = rest.length_m()
-    remaining_rad = abs(float(rest.end[3] - rest.start[3]))
-    if remaining_m >= RESUME_MIN_REMAINING_M or remaining_rad >= RESUME_MIN_REMAINING_RAD:
-        yield rest
-    yield from segments
-
-
-def check_vary(profile: Profile, on_vary: VaryCallback | None) -> None:
-    """Pauses to vary the scene need someone to answer them: refused (ConfigError) without a callback."""
-    every = profile.collect.vary_every_segments
-    if every > 0 and on_vary is None:
-        raise ConfigError(
-            f"collect.vary_every_segments = {every} pauses the collection for an operator to vary the "
-            "scene, but this caller has no one to ask: set it to 0 (or pass --vary-every 0 to "
-            "`python -m app collect`), or run the collection from a terminal (the CLI) or the TUI"
-        )
-
-
-def _near(pose_a: np.ndarray, pose_b: np.ndarray) -> bool:
-    ta, tb = pose_to_matrix(pose_a), pose_to_matrix(pose_b)
-    return (
-        float(np.linalg.norm(ta[:3, 3] - tb[:3, 3])) <= AT_START_M
-        and rotation_angle_between(ta[:3, :3], tb[:3, :3]) <= AT_START_RAD
-    )
-
-
-class _Run:
-    """One call of :func:`collect`: the gate, the capture, the motions and the bookkeeping."""
+class _Run(VaryPauses):
+    """One call of :func:`collect`: the gate, the capture, the motions and the bookkeeping (its pauses to
+    vary the scene: ``VaryPauses``, vary.py)."""
 
     def __init__(
         self, cell, profile, p0: P0, family: str, n: int, writer, progress_cb, stop_event,
@@ -291,79 +208,6 @@ class _Run:
         cam = self.profile.camera
         reach_back_s = cam.sim_latency_s + cam.exposure_time_s + 1.0 / cam.fps
         self.cell.truth.set_joints(q, settle_s=TELEPORT_SETTLE_S + reach_back_s)
-
-    # --- pauses to vary the scene --------------------------------------------------------------------
-
-    def _pass_starts(self, segment_id: int) -> bool:
-        """A new pass starts at ``segment_id`` after this call ran a segment (never before the first)."""
-        return self.vary_every > 0 and self.segments_run > 0 and segment_id % self.vary_every == 0
-
-    def _vary(self, segment_id: int) -> bool:
-        """Pause for the operator: the arm at rest, every sample on disk, then ask. False: stop here."""
-        on_vary = self.on_vary
-        if on_vary is None:  # refused up front (check_vary); without anyone to ask there is no pause
-            return True
-        self._stop_arm()  # the stream ends: nothing is sent while paused, the next move starts afresh
-        self._wait_at_rest()
-        self._flush_samples()
-        prompt = self.vary_prompt(segment_id)
-        log.info("pausing before %s (segment %d) to vary the scene", prompt.pass_text, segment_id)
-        self._paused = True
-        self.report(force=True)
-        started = time.monotonic()
-        try:
-            go_on = bool(on_vary(prompt))
-        finally:
-            self._paused = False
-            waited = time.monotonic() - started
-            self.paused_s += waited
-            self.meter.start_s += waited  # the rate and the ETA count collecting time only
-            self.pauses += 1
-        if self.stop_event.is_set():
-            log.info("stopped during the pause before %s", prompt.pass_text)
-            return False
-        if not go_on:
-            log.info("the operator stopped the collection before %s (resumable)", prompt.pass_text)
-            self.stop_event.set()  # as a stop key: the run ends stopped, resumable
-            return False
-        log.info("scene varied: going on with %s", prompt.pass_text)
-        self.report(force=True)
-        return True
-
-    def _wait_at_rest(self) -> None:
-        """Let the arm come to rest after the stream stopped (a settled move already is, within noise)."""
-        clock, period = self.cell.clock, self.safe_arm.period_s
-        deadline = clock.now() + AT_REST_TIMEOUT_S
-        while True:
-            speed = np.asarray(self.safe_arm.peek_state().tcp_speed_in_base, dtype=float)
-            moving_m, moving_rad = float(np.linalg.norm(speed[:3])), float(np.linalg.norm(speed[3:]))
-            if moving_m <= AT_REST_MPS and moving_rad <= AT_REST_RADPS:
-                return
-            if clock.now() >= deadline or self.stop_event.is_set():
-                log.warning(
-                    "the arm still moves at %.1f mm/s %.3f rad/s %.1f s after the stop; pausing anyway",
-                    moving_m * 1e3, moving_rad, AT_REST_TIMEOUT_S,
-                )  # fmt: skip
-                return
-            clock.sleep(period)
-
-    def _flush_samples(self) -> None:
-        """Every sample captured so far written and synced: the dataset on disk is the run so far."""
-        self.sink.close()  # drains the queue; re-raises a write error
-        self.writer.sync()
-        self.sink = SampleSink(self.writer)
-        self.capture.sink = self.sink
-
-    def vary_prompt(self, segment_id: int) -> VaryPrompt:
-        every = self.vary_every
-        samples = self.writer.count  # all written (the sink was drained)
-        next_pass = segment_id // every + 1
-        passes = None
-        if self.capture.labelled > 0 and self.segments_run > 0:
-            per_segment = self.capture.labelled / self.segments_run
-            segments_left = math.ceil(max(0, self.target - samples) / per_segment)
-            passes = max(next_pass, math.ceil((segment_id + segments_left) / every))
-        return VaryPrompt(next_pass, passes, segment_id, samples, self.target, every)
 
     # --- scenes, shutdown, progress --------------------------------------------------------------------
 
