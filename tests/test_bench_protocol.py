@@ -184,3 +184,28 @@ def test_a_paper_placement_keeps_the_open_fingers_clear_of_the_clutter(profile, 
                 assert np.hypot(xy[0] - x, xy[1] - y) >= keep.radius_m + r, (xy, (x, y, r))
     finally:
         cell.close()
+
+
+def test_the_yaw_accuracy_is_taken_modulo_the_grasp_symmetry_of_the_object():
+    from app.control.grasping.scene import close_accuracy, symmetric_yaw_error_deg
+    from app.geometry import matrix_to_pose, pose_to_matrix, rot_z
+    from app.sim.scene_objects import object_spec
+
+    assert symmetric_yaw_error_deg(88.0, 90.0) == pytest.approx(2.0)
+    assert symmetric_yaw_error_deg(-46.0, 90.0) == pytest.approx(44.0)
+    assert symmetric_yaw_error_deg(57.0, 60.0) == pytest.approx(3.0)
+    assert symmetric_yaw_error_deg(33.0, 0.0) == 0.0 and symmetric_yaw_error_deg(12.0, 360.0) == 12.0
+    # the cube is held the same way a quarter turn off; the prism a sixth (its third and the gripper's
+    # half turn); round objects at any turn
+    assert [object_spec(n).grasp_yaw_symmetry_deg for n in ("cube", "prism", "cylinder", "bottle")] == [
+        90.0, 60.0, 0.0, 0.0,
+    ]  # fmt: skip
+    truth = np.array([0.4, 0.1, 0.2, np.pi, 0.0, 0.0])
+    closed = pose_to_matrix(truth)
+    closed[:3, :3] = closed[:3, :3] @ rot_z(np.radians(88.0))  # 88 deg about the tool axis
+    grasp = {"close_tcp_pose_in_base": matrix_to_pose(closed).tolist()}
+    cube = close_accuracy(grasp, truth, 5.0, 5.0, 90.0)
+    plain = close_accuracy(grasp, truth, 5.0, 5.0)
+    assert cube["accurate"] and cube["yaw_error_deg"] == pytest.approx(2.0, abs=1e-6)
+    assert cube["yaw_error_raw_deg"] == pytest.approx(88.0, abs=1e-6)
+    assert not plain["accurate"] and plain["yaw_error_deg"] == pytest.approx(88.0, abs=1e-6)

@@ -168,6 +168,12 @@ class GroundTruth(Protocol):
         object look, camera mount and sensor); the same ``k`` gives the same images."""
         ...
 
+    @property
+    def grasp_yaw_symmetry_deg(self) -> float:
+        """The smallest turn of the object about the vertical that the gripper cannot tell from none
+        (the cube 90, round objects 0 = any): the paper's yaw accuracy is measured modulo it."""
+        ...
+
     def clutter_footprints(self) -> list[tuple[float, float, float]]:
         """(x, y, radius) in the base frame of each other thing on the table now: the discs that hold
         them (a trial placement keeps the open fingers clear of them)."""

@@ -65,6 +65,10 @@ class TwinCell:
         return self.physics.object.name
 
     @property
+    def grasp_yaw_symmetry_deg(self) -> float:
+        return float(self.physics.object.grasp_yaw_symmetry_deg)
+
+    @property
     def object_size_m(self) -> np.ndarray:
         """Full extents (x, y, z) of the object in its own frame, metres."""
         return np.array(self.physics.object.size_m)

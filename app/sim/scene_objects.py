@@ -31,6 +31,10 @@ class ObjectSpec:
     texture_px: int
     body_rgb: tuple[float, float, float]  # the object's own colour (what ``paint`` gets by default)
     paint: Painter
+    # the smallest turn about the vertical after which the parallel gripper (itself symmetric under a
+    # half turn) holds the object the same way: the cube 90 deg, the triangular prism 60 deg (its 120 deg
+    # and the gripper's 180 deg), round objects 0 (any turn)
+    grasp_yaw_symmetry_deg: float = 360.0
 
     @property
     def texture_name(self) -> str:
@@ -175,6 +179,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         64,
         (0.035, 0.035, 0.04),
         lambda rgb: tx.noisy_flat(rgb, 0.2),
+        grasp_yaw_symmetry_deg=90.0,
     ),
     "cylinder": ObjectSpec(
         "cylinder",
@@ -184,6 +189,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         64,
         (0.95, 0.45, 0.05),
         lambda rgb: tx.stripes(rgb, (0.95, 0.9, 0.8), 6),
+        grasp_yaw_symmetry_deg=0.0,
     ),
     "prism": ObjectSpec(
         "prism",
@@ -193,6 +199,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         128,
         (0.95, 0.85, 0.1),
         lambda rgb: tx.checker(rgb, (0.15, 0.1, 0.05), 6),
+        grasp_yaw_symmetry_deg=60.0,
     ),
     "bottle": ObjectSpec(
         "bottle",
@@ -202,6 +209,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         64,
         (0.8, 0.1, 0.1),
         lambda rgb: tx.label_band(rgb, (0.95, 0.95, 0.9)),
+        grasp_yaw_symmetry_deg=0.0,
     ),
 }
 

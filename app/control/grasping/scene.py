@@ -146,13 +146,15 @@ def stage_errors(stage: dict[str, Any], true_p0_pose_in_base: np.ndarray | None)
 
 def close_accuracy(
     grasp_stage: dict[str, Any] | None, true_p0_pose_in_base: np.ndarray | None, tolerance_mm: float,
-    tolerance_deg: float,
+    tolerance_deg: float, yaw_symmetry_deg: float = 360.0,
 ) -> dict[str, Any] | None:  # fmt: skip
     """The paper's accuracy: as the gripper closes, is the TCP within ``tolerance_mm`` (planar, x and y)
     and ``tolerance_deg`` (yaw about the tool axis) of the true pre-grasp pose of the placed object?
 
-    Planar, because the descent, not vision, sets the height. None when unknown: no ground truth (the
-    real cell) or the gripper never closed."""
+    Planar, because the descent, not vision, sets the height. The yaw error is taken modulo the
+    object's grasp symmetry (``yaw_symmetry_deg``: a cube closed 90 deg off is held as at 0; 0 = round,
+    any yaw); the raw error is kept beside it. None when unknown: no ground truth (the real cell) or the
+    gripper never closed."""
     close = (grasp_stage or {}).get("close_tcp_pose_in_base")
     if true_p0_pose_in_base is None or close is None or len(close) != 6:
         return None
@@ -160,11 +162,22 @@ def close_accuracy(
     tcp = np.asarray(close, dtype=float)
     position_mm = 1e3 * float(np.hypot(*(tcp[:2] - truth[:2])))
     r_truth, r_tcp = pose_to_matrix(truth)[:3, :3], pose_to_matrix(tcp)[:3, :3]
-    yaw_deg = abs(float(np.degrees(yaw_of(r_truth.T @ r_tcp))))
+    raw_deg = float(np.degrees(yaw_of(r_truth.T @ r_tcp)))
+    yaw_deg = symmetric_yaw_error_deg(raw_deg, yaw_symmetry_deg)
     return {
         "accurate": position_mm <= tolerance_mm and yaw_deg <= tolerance_deg,
         "position_error_mm": position_mm,
         "yaw_error_deg": yaw_deg,
+        "yaw_error_raw_deg": abs(raw_deg),
+        "yaw_symmetry_deg": float(yaw_symmetry_deg),
         "tolerance_mm": tolerance_mm,
         "tolerance_deg": tolerance_deg,
     }
+
+
+def symmetric_yaw_error_deg(error_deg: float, symmetry_deg: float) -> float:
+    """|error| to the nearest turn the grasp cannot tell apart (multiples of ``symmetry_deg``; 0: any)."""
+    if symmetry_deg <= 0:
+        return 0.0
+    wrapped = (float(error_deg) + symmetry_deg / 2) % symmetry_deg - symmetry_deg / 2
+    return abs(wrapped)

@@ -271,7 +271,8 @@ class TrialRunner:
         blind = options.mode == "blind"
         grasp = next((s.to_dict() for s in result.stages if s.name == "grasp"), None)
         t = self.profile.trials
-        accuracy = close_accuracy(grasp, true_p0, t.accuracy_mm, t.accuracy_deg)
+        symmetry = self.cell.truth.grasp_yaw_symmetry_deg if self.cell.truth is not None else 360.0
+        accuracy = close_accuracy(grasp, true_p0, t.accuracy_mm, t.accuracy_deg, symmetry)
         arm_ok = self.cell.arm.read_state().motion_allowed
         return TrialRecord(
             batch_id=options.batch_id,
