@@ -100,7 +100,7 @@ def test_fast_clock_labels_close_on_p0_and_match_the_truth_at_the_frame_instant(
 def test_teleport_transits_keep_every_label_true_and_take_less_cell_time(tmp_path):
     (tmp_path / "move").mkdir()
     (tmp_path / "teleport").mkdir()
-    _, moved_ds, _, _, moved_s = run_collection(tmp_path / "move", "fast", "cone", 120)
+    moved, moved_ds, _, _, moved_s = run_collection(tmp_path / "move", "fast", "cone", 120)
     result, ds, truth, p0, teleport_s = run_collection(
         tmp_path / "teleport", "fast", "cone", 120, 'twin_transit = "teleport"'
     )
@@ -111,6 +111,8 @@ def test_teleport_transits_keep_every_label_true_and_take_less_cell_time(tmp_pat
         err_m, err_rad = label_error_against(row, truth.poses[i], p0.pose)
         assert err_m <= TRUTH_TOL_M and err_rad <= TRUTH_TOL_RAD, (row["index"], err_m, err_rad)
     assert teleport_s < 0.8 * moved_s, (teleport_s, moved_s)  # the transits' cell time is gone
+    # the settle reads states as a move does: no segment's first frames fall into a gap of the ring
+    assert result.skipped_frames <= moved.skipped_frames, (result.skipped_frames, moved.skipped_frames)
 
 
 def test_realtime_clock_labels_interpolate_between_state_reads(tmp_path):

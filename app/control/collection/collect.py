@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -207,7 +208,13 @@ class _Run(VaryPauses):
         q = joints_for_tcp(pose, state.joints_rad, self.profile.arm.tcp_offset_m)
         cam = self.profile.camera
         reach_back_s = cam.sim_latency_s + cam.exposure_time_s + 1.0 / cam.fps
-        self.cell.truth.set_joints(q, settle_s=TELEPORT_SETTLE_S + reach_back_s)
+        self.cell.truth.set_joints(q, settle_s=0.0)
+        # settle reading a state every period, as a move would: the capture's ring has no gap for the
+        # segment's first frames to fall into (a frame between states far apart is skipped)
+        period = self.safe_arm.period_s
+        for _ in range(math.ceil((TELEPORT_SETTLE_S + reach_back_s) / period)):
+            self.cell.clock.sleep(period)
+            self.safe_arm.read_state()
 
     # --- scenes, shutdown, progress --------------------------------------------------------------------
 
