@@ -57,6 +57,20 @@ def test_fusion_yaw_wraps_across_pi_and_keeps_the_tool_down():
     assert np.allclose(r[:, 2], [0, 0, -1], atol=1e-9)
 
 
+def test_fusion_of_a_symmetric_head_takes_equivalent_turns_as_one_measurement():
+    """A cube's model (yaw/4) may say +44 deg on one frame and -46 deg on the next: one target, a quarter
+    turn apart; with the plain circle they would average to -1 deg, a 45 deg miss."""
+    a, b = math.radians(44.0), math.radians(-46.0)
+    cube = ConstantTargetFilter(MeasurementNoise(0.001, 0.01, yaw_period_rad=math.pi / 2))
+    cube.update(pose([0, 0, 0.2], a))
+    fused = yaw_of(TOOL_DOWN.T @ pose_to_matrix(cube.update(pose([0, 0, 0.2], b)))[:3, :3])
+    assert abs(fused - a) < 1e-6
+    plain = ConstantTargetFilter(MeasurementNoise(0.001, 0.01))
+    plain.update(pose([0, 0, 0.2], a))
+    averaged = yaw_of(TOOL_DOWN.T @ pose_to_matrix(plain.update(pose([0, 0, 0.2], b)))[:3, :3])
+    assert abs(averaged - math.radians(-1.0)) < 1e-6
+
+
 def test_estimator_without_fusion_passes_the_latest_measurement_through():
     est = TargetEstimator(False, MeasurementNoise(0.004, 0.03))
     est.update(pose([0.0, 0.0, 0.2]))

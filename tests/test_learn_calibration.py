@@ -60,6 +60,20 @@ def test_the_fit_recovers_a_known_shrinkage_and_leaves_flat_axes_alone():
     assert few.t_gain == (1.0, 1.0, 1.0) and few.yaw_gain == 1.0 and f"< {MIN_SAMPLES}" in few.skipped["yaw"]
 
 
+def test_the_yaw_fit_of_a_symmetric_head_takes_the_labels_nearest_turn():
+    """A cube's head (yaw/4) that says +44 deg where the label is -46 deg is right: the fit must not read
+    that as a 90 deg miss and shrink the gain."""
+    rng = np.random.default_rng(1)
+    yaw_true = rng.uniform(-np.pi / 4, np.pi / 4, 200)
+    yaw_pred = yaw_true / 1.05
+    yaw_pred[:10] = np.where(yaw_true[:10] < 0, yaw_pred[:10] + np.pi / 2, yaw_pred[:10] - np.pi / 2)
+    t = np.zeros((200, 3))
+    cal = fit_output_calibration(t, yaw_quats(yaw_pred), t, yaw_quats(yaw_true), "yaw/4")
+    assert cal.yaw_gain == pytest.approx(1.05, abs=0.02)
+    plain = fit_output_calibration(t, yaw_quats(yaw_pred), t, yaw_quats(yaw_true), "yaw")
+    assert abs(plain.yaw_gain - 1.05) > 0.05 or "yaw" in plain.skipped
+
+
 def test_decoding_applies_the_calibration_and_old_models_decode_as_before():
     old = {
         "input_size_px": 32, "storage_size_px": [160, 120], "image_mean": [0.5] * 3, "image_std": [0.2] * 3,

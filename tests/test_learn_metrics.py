@@ -16,6 +16,8 @@ from app.learn.rotations import (
     quat_multiply,
     quats_to_matrices,
     rotation_loss,
+    yaw_of_quats,
+    yaw_representation,
 )
 
 
@@ -95,6 +97,33 @@ def test_yaw_head_round_trip_and_half_turn():
     assert rotation_errors_rad(back, q).max() < 1e-9
     half_turn = quats_to_matrices(axis_angle_quat([1, 0, 0], math.pi)[None])
     assert rotation_errors_rad(matrices_to_quats(half_turn), axis_angle_quat([1, 0, 0], math.pi))[0] < 1e-6
+
+
+def test_a_symmetric_yaw_head_gives_the_alike_ends_of_the_range_one_target():
+    """A cube's images at +45 and -45 deg are alike: the yaw/4 head's targets for them are equal (the
+    plain head's differ), the decoded yaw is the nearest equivalent turn, and the metrics score it so."""
+    assert yaw_representation(90) == "yaw/4" and yaw_representation(0) == yaw_representation(360) == "yaw"
+    with pytest.raises(ValueError, match="does not divide"):
+        yaw_representation(70)
+    ends = np.stack([axis_angle_quat([0, 0, 1], math.radians(a)) for a in (45.0, -45.0)])
+    assert np.allclose(*encode_rotation(ends, "yaw/4"), atol=1e-12)
+    assert not np.allclose(*encode_rotation(ends, "yaw"), atol=1e-3)
+    yaws = np.radians([-44.0, -20.0, 0.0, 30.0, 44.0])
+    q = np.stack([axis_angle_quat([0, 0, 1], a) for a in yaws])
+    back = decode_rotation(encode_rotation(q, "yaw/4"), "yaw/4")
+    assert np.allclose(yaw_of_quats(back), yaws, atol=1e-9)
+    # a label of -44 deg and a prediction of +46 deg (decoded as -44): right modulo 90, 90 deg off raw
+    label = axis_angle_quat([0, 0, 1], math.radians(-44))[None]
+    pred = axis_angle_quat([0, 0, 1], math.radians(46))[None]
+    t = np.zeros((1, 3))
+    assert pose_metrics(t, pred, t, label, "yaw/4")["rotation_error_rad"]["median"] < 1e-9
+    assert pose_metrics(t, pred, t, label)["rotation_error_rad"]["median"] == pytest.approx(math.pi / 2)
+    assert pose_metrics(t, pred, t, label, "yaw/4")["rotation_modulo_deg"] == pytest.approx(90.0)
+    # the loss is on the yaw's scale, not k times it: a 0.01 rad miss costs what it costs the plain head
+    small = axis_angle_quat([0, 0, 1], 0.01)[None]
+    plain = rotation_loss(torch.tensor(encode_rotation(small, "yaw")), torch.tensor([[0.0, 1.0]]), "yaw")
+    four = rotation_loss(torch.tensor(encode_rotation(small, "yaw/4")), torch.tensor([[0.0, 1.0]]), "yaw/4")
+    assert float(four[0]) == pytest.approx(float(plain[0]), rel=1e-3)
 
 
 def test_quaternion_loss_is_sign_invariant():

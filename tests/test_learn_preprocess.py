@@ -114,6 +114,13 @@ def test_arch_strings():
         parse_arch("paper+rot6d+yaw")
     with pytest.raises(ConfigError, match="multiple of 16"):
         parse_arch("paper", 100)
+    # the object's yaw symmetry: the yaw head learns modulo it, the other heads ignore it
+    cube = parse_arch("paper+bn+yaw", 32, yaw_symmetry_deg=90.0)
+    assert cube.rotation == "yaw/4" and build_model(cube).eval()(torch.zeros(1, 3, 32, 32))[1].shape == (1, 2)
+    assert ArchSpec.from_dict(cube.to_dict()) == cube
+    assert parse_arch("paper+rot6d", 32, yaw_symmetry_deg=90.0).rotation == "rot6d"
+    with pytest.raises(ConfigError, match=r"yaw_symmetry_deg.*does not divide 360"):
+        parse_arch("paper+yaw", 32, yaw_symmetry_deg=70.0)
 
 
 def test_fc_widths_set_the_hidden_layers_and_round_trip_through_the_metadata():

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from app.learn.preprocess import Normalisation
-from app.learn.rotations import yaw_of_quats
+from app.learn.rotations import nearest_equivalent, yaw_of_quats, yaw_order
 
 MIN_SAMPLES = 50
 MIN_T_STD_M = 0.001  # an axis whose labels spread less than this is left alone (a planar set's z)
@@ -70,11 +70,12 @@ def fit_output_calibration(
         else:
             gains[k], offsets[k] = fit
     yaw_gain = 1.0
-    if representation != "yaw":
+    if not yaw_order(representation):
         skipped["yaw"] = f"the {representation} head (only the yaw head is calibrated)"
-    else:  # through zero: P0's yaw is 0
+    else:  # through zero: P0's yaw is 0; against the truth's turn nearest the prediction (a symmetry)
+        q_near = nearest_equivalent(q_true, q_pred, representation)
         fit = _fit_axis(
-            yaw_of_quats(q_pred), yaw_of_quats(q_true), True, MIN_YAW_STD_RAD, math.degrees(1), "deg"
+            yaw_of_quats(q_pred), yaw_of_quats(q_near), True, MIN_YAW_STD_RAD, math.degrees(1), "deg"
         )
         if isinstance(fit, str):
             skipped["yaw"] = fit

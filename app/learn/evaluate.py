@@ -24,7 +24,7 @@ log = logging.getLogger(__name__)
 def evaluate_model(loaded: LoadedModel, data: TrainingData) -> dict[str, Any]:
     """Metrics of ``loaded`` on every sample of ``data`` (an ``app.dataset.TrainingData``)."""
     t_pred, q_pred = predict_stored(loaded, data.images)
-    report = pose_metrics(t_pred, q_pred, data.t_xyz_m, data.q_wxyz)
+    report = pose_metrics(t_pred, q_pred, data.t_xyz_m, data.q_wxyz, loaded.spec.rotation)
     trained_on = loaded.metadata.get("datasets", {}).get("content_hash")
     report.update(
         {

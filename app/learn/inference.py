@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from app.learn.preprocess import frame_to_input, images_to_input, outputs_to_pose
+from app.learn.rotations import symmetry_rad
 from app.learn.store import LoadedModel
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,8 @@ class PoseCorrector:
         self.net = loaded.net.to("cpu").eval()
         self.norm = loaded.norm
         self.rotation = loaded.spec.rotation
+        # the turn after which the predicted yaw repeats (the object's symmetry for a yaw/k head)
+        self.yaw_period_rad = symmetry_rad(self.rotation)
         self._forward = _optimised(self.net, self.norm.input_size_px) if optimise else self.net
         width, height = self.norm.storage_size_px
         blank = np.zeros((height, width, 3), dtype=np.uint8)

@@ -8,6 +8,8 @@
   The rotation error is ``|e_x| + |e_y| + |e_z|`` radians. For an error about one axis it is that angle;
   unlike differences of Euler angles it has no gimbal lock and no wrap-around at +-pi.
 - Accuracy: share of samples with translation error < 5 mm AND rotation error < 0.087 rad (5 degrees).
+- A yaw head with a symmetry (``yaw/k``, app/learn/rotations.py) is scored against the true rotation's
+  nearest equivalent turn: for a cube, +45 deg is right where the label says -45.
 """
 
 from __future__ import annotations
@@ -16,7 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from app.learn.rotations import quat_conjugate, quat_multiply, quats_to_rotvecs
+from app.learn.rotations import (
+    nearest_equivalent,
+    quat_conjugate,
+    quat_multiply,
+    quats_to_rotvecs,
+    symmetry_rad,
+)
 
 ACCURACY_TRANSLATION_M = 0.005
 ACCURACY_ROTATION_RAD = 0.087
@@ -47,11 +55,17 @@ def summary(values: np.ndarray) -> dict[str, float]:
 
 
 def pose_metrics(
-    t_pred_m: np.ndarray, q_pred_wxyz: np.ndarray, t_true_m: np.ndarray, q_true_wxyz: np.ndarray
+    t_pred_m: np.ndarray,
+    q_pred_wxyz: np.ndarray,
+    t_true_m: np.ndarray,
+    q_true_wxyz: np.ndarray,
+    representation: str = "quat",
 ) -> dict[str, Any]:
-    """Mean / median / p90 of both errors, accuracy and the sample count (JSON-ready)."""
+    """Mean / median / p90 of both errors, accuracy and the sample count (JSON-ready); the rotation
+    error modulo the symmetry of ``representation``'s head, if it has one."""
     t_err = translation_errors_m(t_pred_m, t_true_m)
-    r_err = rotation_errors_rad(q_pred_wxyz, q_true_wxyz)
+    q_true = nearest_equivalent(np.asarray(q_true_wxyz).reshape(-1, 4), q_pred_wxyz, representation)
+    r_err = rotation_errors_rad(q_pred_wxyz, q_true)
     hits = (t_err < ACCURACY_TRANSLATION_M) & (r_err < ACCURACY_ROTATION_RAD)
     return {
         "samples": int(t_err.size),
@@ -62,6 +76,7 @@ def pose_metrics(
             "translation_m": ACCURACY_TRANSLATION_M,
             "rotation_rad": ACCURACY_ROTATION_RAD,
         },
+        "rotation_modulo_deg": float(np.degrees(symmetry_rad(representation))),
     }
 
 

@@ -11,7 +11,8 @@ Options beyond the paper, named in the arch string ``paper+option+...``:
 - ``coordconv``: two extra input channels holding the pixel's x and y in [-1, 1] (Liu et al. 2018), so
   the convolutions can see *where* a feature is, which is what a pose regressor needs.
 - ``bn``: batch normalisation after each convolution.
-- ``rot6d`` / ``yaw``: rotation head without the quaternion sign ambiguity (see ``rotations.py``).
+- ``rot6d`` / ``yaw``: rotation head without the quaternion sign ambiguity (see ``rotations.py``);
+  ``[train] yaw_symmetry_deg`` turns the yaw head into ``yaw/k`` for an object with a k-fold symmetry.
 
 Measured on the same procedurally drawn data (bench/bench_learn.py, bench/RESULTS.md): ``rot6d`` beat
 the paper's quaternion head on every run (2,800 samples, 40 epochs, 2 seeds: translation 1.59 -> 1.37
@@ -30,7 +31,7 @@ import torch
 from torch import nn
 
 from app.errors import ConfigError
-from app.learn.rotations import REPRESENTATIONS
+from app.learn.rotations import head_size, yaw_representation
 
 ARCH_OPTIONS = ("coordconv", "bn", "rot6d", "yaw")
 
@@ -55,7 +56,7 @@ class ArchSpec:
 
     @property
     def rotation_dim(self) -> int:
-        return REPRESENTATIONS[self.rotation]
+        return head_size(self.rotation)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -76,8 +77,11 @@ def parse_arch(
     input_size_px: int = 64,
     dropout: float = 0.1,
     fc_widths: tuple[int, ...] = ArchSpec.fc_widths,
+    yaw_symmetry_deg: float = 0.0,
 ) -> ArchSpec:
-    """``paper`` or ``paper+coordconv+bn+rot6d`` (any subset of the options) -> ArchSpec."""
+    """``paper`` or ``paper+coordconv+bn+rot6d`` (any subset of the options) -> ArchSpec; with the yaw
+    head, ``yaw_symmetry_deg`` (> 0) makes it the head of an object that repeats every so many degrees
+    (the other heads ignore it: a profile states the object's symmetry once, for every family)."""
     tokens = [t.strip() for t in str(arch).split("+") if t.strip()]
     if tokens and tokens[0] == "paper":
         tokens = tokens[1:]
@@ -95,6 +99,14 @@ def parse_arch(
         )
     options = tuple(o for o in ARCH_OPTIONS if o in tokens)  # canonical order
     rotation = "rot6d" if "rot6d" in options else "yaw" if "yaw" in options else "quat"
+    if yaw_symmetry_deg > 0 and rotation == "yaw":  # the object's; the other heads do without it
+        try:
+            rotation = yaw_representation(yaw_symmetry_deg)
+        except ValueError as exc:
+            raise ConfigError(
+                f"[train] yaw_symmetry_deg: {exc}; use a whole fraction of a turn (90 for a square, "
+                "60 or 120 for a triangle), or 0 for none"
+            ) from None
     return ArchSpec(
         input_size_px=int(input_size_px),
         dropout=float(dropout),

@@ -60,11 +60,13 @@ def recalibrate(model_dir: str | os.PathLike) -> dict[str, Any]:
         "fitted_on": "validation split",
         "by": "python -m app calibrate",
         "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "validation_before": pose_metrics(t_raw, q_raw, t_true, q_true),
+        "validation_before": pose_metrics(t_raw, q_raw, t_true, q_true, loaded.spec.rotation),
     }
     meta["normalisation"] = loaded.norm.to_dict()
     meta["calibration"] = record
-    meta.setdefault("eval", {})["validation"] = pose_metrics(t_cal, q_cal, t_true, q_true)
+    meta.setdefault("eval", {})["validation"] = pose_metrics(
+        t_cal, q_cal, t_true, q_true, loaded.spec.rotation
+    )
     if meta.get("evaluations"):
         meta.setdefault("evaluations_uncalibrated", []).extend(meta.pop("evaluations"))
     write_file_atomic(folder / META_FILE, (json.dumps(meta, indent=2) + "\n").encode())

@@ -7,6 +7,11 @@ Quaternions are w-first ``[w, x, y, z]``. The network can represent rotation thr
   (Zhou et al. 2019): continuous, no sign ambiguity.
 - ``yaw``: (sin, cos) of the angle about the tool z axis, for data whose rotations are (nearly) pure
   z rotations; any tilt in the labels is ignored by this head.
+- ``yaw/k``: the yaw head for an object that looks (and grasps) the same every 360/k degrees (a cube:
+  ``yaw/4``): (sin k yaw, cos k yaw). The images at +45 and -45 deg of a cube are alike while their
+  plain yaw labels differ by 90 deg, so a plain head learns their mean near the ends of the range; this
+  target turns with the symmetry, and the decoded yaw is the nearest equivalent turn, in
+  (-180/k, 180/k] deg. ``[train] yaw_symmetry_deg`` sets k.
 """
 
 from __future__ import annotations
@@ -14,11 +19,58 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-REPRESENTATIONS = {"quat": 4, "rot6d": 6, "yaw": 2}
+REPRESENTATIONS = {"quat": 4, "rot6d": 6, "yaw": 2}  # and yaw/k, the yaw head with a symmetry
 # A small rotation error theta gives a component MSE of theta^2/16 for the quaternion, theta^2/3 for
 # the 6D columns and theta^2/2 for (sin, cos): these factors bring the other heads to the quaternion's
 # scale, so the paper's 0.01 weighs rotation against translation the same way for every head.
 LOSS_SCALE = {"quat": 1.0, "rot6d": 3.0 / 16.0, "yaw": 2.0 / 16.0}
+
+
+def yaw_order(representation: str) -> int:
+    """k of a yaw head (``yaw``: 1, ``yaw/k``: k); 0 for the other heads."""
+    if representation == "yaw":
+        return 1
+    if representation.startswith("yaw/") and representation[4:].isdigit() and int(representation[4:]) >= 1:
+        return int(representation[4:])
+    if representation in REPRESENTATIONS:
+        return 0
+    raise ValueError(f"unknown rotation representation {representation!r}")
+
+
+def yaw_representation(symmetry_deg: float) -> str:
+    """The yaw head for an object symmetric every ``symmetry_deg`` (0 or 360: none)."""
+    if symmetry_deg <= 0 or symmetry_deg >= 360:
+        return "yaw"
+    order = 360.0 / symmetry_deg
+    if abs(order - round(order)) > 1e-6:
+        raise ValueError(f"a yaw symmetry of {symmetry_deg} deg does not divide 360 deg")
+    return "yaw" if round(order) == 1 else f"yaw/{round(order)}"
+
+
+def head_size(representation: str) -> int:
+    """Outputs of the rotation head."""
+    return 2 if yaw_order(representation) else REPRESENTATIONS[representation]
+
+
+def symmetry_rad(representation: str) -> float:
+    """The turn after which a ``yaw/k`` head's object looks the same (2 pi / k); 2 pi for others."""
+    k = yaw_order(representation)
+    return 2.0 * np.pi / k if k else 2.0 * np.pi
+
+
+def nearest_equivalent(q_true: np.ndarray, q_pred: np.ndarray, representation: str) -> np.ndarray:
+    """The true rotations turned about z by the multiple of the head's symmetry that brings them nearest
+    the predictions: a cube's label of -44 deg is +46 deg as well, and a prediction of +45 is right.
+    Unchanged for heads without a symmetry."""
+    q_true = canonical_quats(q_true)
+    if yaw_order(representation) <= 1:
+        return q_true
+    step = symmetry_rad(representation)
+    diff = yaw_of_quats(q_pred) - yaw_of_quats(q_true)
+    turns = np.round(diff / step) * step
+    zeros = np.zeros_like(turns)
+    spin = np.stack([np.cos(turns / 2), zeros, zeros, np.sin(turns / 2)], axis=-1)
+    return canonical_quats(quat_multiply(q_true, spin))
 
 
 def canonical_quats(q_wxyz: np.ndarray) -> np.ndarray:
@@ -107,8 +159,9 @@ def encode_rotation(q_wxyz: np.ndarray, representation: str) -> np.ndarray:
     if representation == "rot6d":
         rot = quats_to_matrices(q)
         return np.concatenate([rot[..., :, 0], rot[..., :, 1]], axis=-1)
-    if representation == "yaw":
-        yaw = yaw_of_quats(q)
+    k = yaw_order(representation)
+    if k:
+        yaw = k * yaw_of_quats(q)
         return np.stack([np.sin(yaw), np.cos(yaw)], axis=-1)
     raise ValueError(f"unknown rotation representation {representation!r}")
 
@@ -121,8 +174,9 @@ def decode_rotation(head: np.ndarray, representation: str, yaw_gain: float = 1.0
         return canonical_quats(head)
     if representation == "rot6d":
         return matrices_to_quats(gram_schmidt_np(head))
-    if representation == "yaw":
-        yaw = np.arctan2(head[..., 0], head[..., 1]) * yaw_gain
+    k = yaw_order(representation)
+    if k:
+        yaw = np.arctan2(head[..., 0], head[..., 1]) / k * yaw_gain
         zeros = np.zeros_like(yaw)
         return canonical_quats(np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=-1))
     raise ValueError(f"unknown rotation representation {representation!r}")
@@ -145,4 +199,7 @@ def rotation_loss(pred: torch.Tensor, target: torch.Tensor, representation: str)
     err = ((pred - target) ** 2).mean(dim=-1)
     if representation == "quat":
         err = torch.minimum(err, ((pred + target) ** 2).mean(dim=-1))
-    return err * LOSS_SCALE[representation]
+    k = yaw_order(representation)
+    # (sin k yaw, cos k yaw) moves k times as fast as the yaw: k^2 in the MSE, taken back out here
+    scale = LOSS_SCALE["yaw"] / k**2 if k else LOSS_SCALE[representation]
+    return err * scale

@@ -119,7 +119,7 @@ def train_model(
     keeps the checkpoint and still saves the best epoch so far).
     """
     device = resolve_device(cfg.device)
-    spec = parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
+    spec = parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg)
     threads = cpu_threads(cfg.cpu_threads)
     with deterministic_torch(threads):
         torch.manual_seed(cfg.seed)

@@ -17,7 +17,7 @@ from app.learn.preprocess import (
     resize_images,
     translation_to_target,
 )
-from app.learn.rotations import encode_rotation, yaw_of_quats
+from app.learn.rotations import encode_rotation, yaw_of_quats, yaw_order
 
 if TYPE_CHECKING:
     from app.dataset.reader import TrainingData
@@ -119,7 +119,7 @@ def prepare(
 
 
 def _warn_if_tilted(q_wxyz: np.ndarray, rotation: str) -> None:
-    if rotation != "yaw":
+    if not yaw_order(rotation):
         return
     q = np.asarray(q_wxyz)
     tilt = 2.0 * np.arcsin(np.clip(np.linalg.norm(q[:, 1:3], axis=1), 0.0, 1.0))

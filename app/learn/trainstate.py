@@ -207,7 +207,7 @@ def evaluate_prepared(run: Run, net: PoseNet | None = None) -> tuple[float, dict
     """Validation loss (normalised units) and the paper's metrics on the validation split of ``net``
     (default: the scored net, the weight average when there is one)."""
     loss, t_m, q = _predict_validation(run, net if net is not None else run.scored_net)
-    return loss, pose_metrics(t_m, q, run.prep.val_t_m, run.prep.val_q)
+    return loss, pose_metrics(t_m, q, run.prep.val_t_m, run.prep.val_q, run.spec.rotation)
 
 
 def _predict_validation(run: Run, net: PoseNet) -> tuple[float, np.ndarray, np.ndarray]:
@@ -230,7 +230,7 @@ def _calibrate(run: Run) -> dict[str, Any]:
     the normalisation the model is saved with. Returns the validation metrics before it."""
     prep = run.prep
     _, t_m, q = _predict_validation(run, run.net)
-    before = pose_metrics(t_m, q, prep.val_t_m, prep.val_q)
+    before = pose_metrics(t_m, q, prep.val_t_m, prep.val_q, run.spec.rotation)
     cal = fit_output_calibration(t_m, q, prep.val_t_m, prep.val_q, run.spec.rotation)
     run.prep = dataclasses.replace(prep, norm=calibrated(prep.norm, cal))
     log.info(

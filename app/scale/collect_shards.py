@@ -187,7 +187,9 @@ def collect_sharded(
     except BaseException:
         driver.pool.cancel()  # an error or a second Ctrl-C: every worker killed at once
         raise
-    driver.pool.cancel(force=stop.is_set())  # shards begun beyond n end, their workers stay
+    # shards begun beyond n end with their workers: an interrupt that left a worker alive could land in its
+    # first `import torch`, which cannot be imported again in that process (the next job's shard failed)
+    driver.pool.cancel()
     writer.sync()
     if progress_cb is not None:
         progress_cb(driver.progress({}))

@@ -172,9 +172,9 @@ class TaskPool:
             ) from exc
 
     def cancel(self, force: bool = True) -> None:
-        """End every running unit now, nothing it holds is kept: ``force`` kills its worker process (a stop,
-        an error), else the unit is interrupted and the worker stays for the next job (units started
-        beyond what a finished job needed)."""
+        """End every running unit now, nothing it holds is kept: ``force`` kills its worker process, else the
+        unit is interrupted and the worker stays. Callers force: an interrupt that lands in a worker's
+        first ``import torch`` leaves a process that can never import it again."""
         for ref in self.running:
             self.engine.ray.cancel(ref, force=force)
         self.running.clear()

@@ -130,7 +130,24 @@ def demo_profile(
     for name, tables in recipe_tables(with_yaw).items():
         profile = profile.with_overrides(tables, reason=f"the demo's recipe, profiles/{name}.toml")
     profile = profile.with_overrides(size_changes(sizes, with_yaw), reason=f"demo preset {sizes.name!r}")
-    return profile_for_object(profile, object_name)
+    profile = profile_for_object(profile, object_name)
+    return with_object_symmetry(profile) if with_yaw else profile
+
+
+def with_object_symmetry(profile: Profile) -> Profile:
+    """The profile whose yaw heads learn the yaw modulo the twin object's grasp symmetry (the cube's
+    90 deg, the hexagonal prism's 60), unless it sets ``[train] yaw_symmetry_deg`` itself; round objects
+    (and none) keep the plain yaw."""
+    from app.sim.scene_objects import object_spec
+
+    symmetry = float(object_spec(profile.scene.object).grasp_yaw_symmetry_deg)
+    if profile.train.yaw_symmetry_deg > 0 or not 0 < symmetry < 360:
+        return profile
+    return profile.with_overrides(
+        {"train": {"yaw_symmetry_deg": symmetry}},
+        reason=f"the {profile.scene.object}'s grasp symmetry: the yaw heads learn the yaw modulo "
+        f"{symmetry:g} deg",
+    )
 
 
 def trial_profile(profile: Profile, condition: Profile) -> Profile:

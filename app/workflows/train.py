@@ -65,12 +65,14 @@ def train(
         raise DatasetError("select at least one dataset to train on")
     changes = dict(overrides or {})
     cfg = dataclasses.replace(train_config_for(profile, family), **changes)
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)  # a typo fails before the data loads
+    parse_arch(
+        cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg
+    )  # a typo fails before the data loads
     data = load_for_training([str(d) for d in dataset_dirs])
     folder, names = model_location(paths.models_root, data.metas, object_name, family, out)
     data_family = names.get("family") or common_meta(data.metas, "family")
     cfg = dataclasses.replace(train_config_for(profile, data_family), **changes)
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths)
+    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg)
     stop = cancel or threading.Event()
     result = train_model(
         data, cfg, folder, callback=progress, stop_requested=stop.is_set, resume=resume,

@@ -31,6 +31,15 @@ class TrainConfig:
     fc_widths: tuple[int, ...] = vec(
         (512, 256, 128), 8, 4096, "the three hidden fully connected layers' widths (the paper's 4 FC layers)"
     )
+    yaw_symmetry_deg: float = num(
+        0.0,
+        0.0,
+        180.0,
+        "the object looks and grasps alike every so many degrees of yaw (90: a square part, 60: a "
+        "triangular one with the gripper's half turn); the yaw head (arch +yaw) then learns the yaw "
+        "modulo it, the nearest equivalent turn, so the ends of a +-45 deg range are not averaged; the "
+        "other heads ignore it; 0 = none",
+    )
     rotation_loss_weight: float = num(0.01, 0.0, 100.0, "loss = MSE(t, m) + weight * MSE(rotation)")
     ema_decay: float = num(
         0.0,

@@ -40,9 +40,14 @@ class MeasurementNoise:
 
     sigma_m: float  # x, y and z alike (the label error is isotropic to first order)
     sigma_rad: float  # yaw
+    # the turn after which the model's yaw repeats: 2 pi, or the object's symmetry for a yaw/k head (a
+    # cube's +44 and -46 deg are one measurement, and must not average to -1)
+    yaw_period_rad: float = 2.0 * math.pi
 
     @classmethod
-    def from_metadata(cls, metadata: dict[str, Any]) -> MeasurementNoise:
+    def from_metadata(
+        cls, metadata: dict[str, Any], yaw_period_rad: float = 2.0 * math.pi
+    ) -> MeasurementNoise:
         """From the model's recorded validation errors (``eval.validation``), defaults when absent."""
         validation = (metadata.get("eval") or {}).get("validation") or {}
         t_mean = _mean_of(validation.get("translation_error_m"))
@@ -54,7 +59,7 @@ class MeasurementNoise:
             )  # fmt: skip
         sigma_m = DEFAULT_SIGMA_M if t_mean is None else t_mean / _MEAN_NORM_3D
         sigma_rad = DEFAULT_SIGMA_RAD if r_mean is None else r_mean / _MEAN_ABS_1D
-        return cls(max(sigma_m, MIN_SIGMA_M), max(sigma_rad, MIN_SIGMA_RAD))
+        return cls(max(sigma_m, MIN_SIGMA_M), max(sigma_rad, MIN_SIGMA_RAD), float(yaw_period_rad))
 
 
 def _mean_of(summary: Any) -> float | None:
@@ -64,8 +69,9 @@ def _mean_of(summary: Any) -> float | None:
     return None
 
 
-def _wrap(angle: float) -> float:
-    return float(math.atan2(math.sin(angle), math.cos(angle)))
+def _wrap(angle: float, period: float = 2.0 * math.pi) -> float:
+    """``angle`` into [-period / 2, period / 2)."""
+    return float((angle + period / 2) % period - period / 2)
 
 
 class ConstantTargetFilter:
@@ -98,10 +104,10 @@ class ConstantTargetFilter:
             self._mean, self._var = z, self._r.copy()
         else:
             innovation = z - self._mean
-            innovation[3] = _wrap(innovation[3])  # yaw measurements live on a circle
+            innovation[3] = _wrap(innovation[3], self.noise.yaw_period_rad)  # on a circle (of a symmetry)
             gain = self._var / (self._var + self._r)
             self._mean = self._mean + gain * innovation
-            self._mean[3] = _wrap(self._mean[3])
+            self._mean[3] = _wrap(self._mean[3])  # the estimate keeps the turn of the first branch
             self._var = (1.0 - gain) * self._var
         self.count += 1
         return self.estimate()

@@ -193,7 +193,7 @@ def load_stage_model(store: Any, object_name: str, family: str, controller_cfg: 
         family=Family.parse(family),
         predict=corrector.predict,
         label_range=widen_for_controller(limits, controller_cfg),
-        noise=MeasurementNoise.from_metadata(meta),
+        noise=MeasurementNoise.from_metadata(meta, corrector.yaw_period_rad),
         model_dir=str(loaded.model_dir),
         weights_sha256=str(meta.get("weights_sha256", "")),
     )
