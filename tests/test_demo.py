@@ -72,14 +72,14 @@ OLD_DEMO_SETTINGS: dict[str, dict[str, Any]] = {
 OBJECT_SYMMETRY_DEG = {"cube": 90.0, "prism": 60.0, "cylinder": 0.0, "bottle": 0.0}
 OLD_DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "collect.planar_rot": {
-        "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0,
+        "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 45.0,
     },
     "collect.cone_rot": {
         "side_m": 0.05, "grid": 3, "heights": 3, "height_min_m": 0.04, "height_max_m": 0.13,
-        "speed_mps": 0.15, "rot_speed_radps": 0.6, "yaw_range_deg": 30.0, "yaw_steps": 5,
+        "speed_mps": 0.15, "rot_speed_radps": 0.6, "yaw_range_deg": 45.0, "yaw_steps": 5,
     },
     "controller": {"coarse_family": "cone-rot", "refine_family": "planar-rot"},
-    "trials": {"yaw_range_deg": 20.0},
+    "trials": {"yaw_range_deg": 45.0},
     "train": {"arch": "paper+coordconv+bn+yaw", "tool_mask": TWIN_FINGERS},
     "family_train.planar_rot": {"input_size_px": 48},
     "family_train.cone_rot": {"input_size_px": 48, "rotation_loss_weight": 0.1},
@@ -184,7 +184,7 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
     assert code == 0, stdout
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["with_yaw"] and set(summary["datasets"]) == {"planar-rot", "cone-rot"}
-    assert summary["yaw_settings"]["trials"]["yaw_range_deg"] == 20.0
+    assert summary["yaw_settings"]["trials"]["yaw_range_deg"] == 45.0
     for family in ("planar-rot", "cone-rot"):
         meta = json.loads((models_root / "cube" / family / "model.json").read_text())
         assert meta["family"] == family and meta["training"]["config"]["arch"].endswith("+yaw")
@@ -197,7 +197,7 @@ def test_tiny_yaw_demo_uses_the_rotation_families_and_reports_the_yaw_error(tmp_
     labels = [json.loads(line) for line in (out / "datasets" / "cube" / "cone-rot" / "labels.jsonl").open()]
     assert max(abs(row["q_wxyz"][3]) for row in labels) > 0.05  # the yaw varies (sin(15 deg / 2) = 0.13)
     record = json.loads((out / "trials" / "trials.jsonl").read_text().splitlines()[0])
-    assert record["yaw_range_deg"] == 20.0 and record["models"]["coarse"]["family"] == "cone-rot"
+    assert record["yaw_range_deg"] == 45.0 and record["models"]["coarse"]["family"] == "cone-rot"
     refine = [s for s in record["stages"] if s["name"] == "refine"]
     assert not refine or "yaw_error_rad" in refine[0]
     assert "yaw_error_after_refine" in summary["trials"]

@@ -8,25 +8,29 @@ everything cannot pass, one pose inside its training region, 12 mm aside of P0 (
 above it too), must get closer to its true correction than zero is.
 
 Two recipes are shipped (README, bench/RESULTS.md):
-- planar and cone (#16, profiles/demo-recipe.toml): trained in bench-paper's look with a new randomised
-  scene per segment, the cone over the whole region the paper's placement needs (a 417 mm square);
-- planar-rot and cone-rot (the earlier recipe): trained in the sim profile's studio look, +-25 mm.
+- planar and cone (#16, profiles/demo-recipe.toml), and the cube's planar-rot and cone-rot (with
+  profiles/demo-recipe-yaw.toml, +-45 deg, the yaw modulo 90 deg): trained in bench-paper's look with a
+  new randomised scene per segment, the coarse families over the whole region the paper's placement
+  needs (a 417 mm square);
+- the other objects' planar-rot and cone-rot (the earlier recipe): the sim profile's studio look,
+  +-25 mm, +-30 deg.
 
 Measured (|t| at P0 mm, rotation at P0 deg, probe error mm):
 
 ==========  ================  ================  ================  ================
 object      planar            cone              planar-rot        cone-rot
 ==========  ================  ================  ================  ================
-cube        2.84, 0.07, 3.1   5.79, 0.01, 50.3  1.59, 0.87, -     1.05, 0.15, -
+cube        2.84, 0.07, 3.1   5.79, 0.01, 50.3  2.20, 3.56, 1.8   7.80, 0.03, 42.0
 cylinder    2.27, 0.02, 3.6   8.12, 0.02, 52.2  1.19, 0.61, -     1.40, 0.03, -
 prism       3.51, 0.07, 4.2   5.44, 0.01, 55.6  0.73, 0.81, -     0.97, 0.05, -
 bottle      2.95, 0.12, 1.9   3.38, 0.14, 54.3  2.23, 1.80, -     1.07, 0.10, -
 ==========  ================  ================  ================  ================
 
-The wide-region cone models are coarse: about 50 mm off at the probe (71 mm from P0), as their
-validation error (48-52 mm mean) says; the closed loop still grasps because it corrects again as it
-descends and the planar model finishes (bench/RESULTS.md). Bounds: at P0 5 mm (cone 12 mm), 5 deg; the
-probe within 8 mm (planar families), 0.85 x the true correction (cone).
+(The cube's rotation families: measured 2026-12-25.) The wide-region coarse models are coarse: about
+40-55 mm off at the probe (71 mm from P0), as their validation error (44-52 mm mean) says; the closed
+loop still grasps because it corrects again as it descends and the planar model finishes
+(bench/RESULTS.md). Bounds: at P0 5 mm (a wide-region coarse model 12 mm), 5 deg; the probe within 8 mm
+(the others), 0.85 x the true correction (a wide-region coarse model).
 """
 
 from __future__ import annotations
@@ -54,10 +58,27 @@ from app.workflows.paths import Paths
 from app.workflows.teach import teach
 
 MODELS_ROOT = Path(__file__).resolve().parents[1] / "models"
-# the look each family's shipped models were trained in
-CONDITION = {"planar": "bench-paper", "cone": "bench-paper", "planar-rot": "sim", "cone-rot": "sim"}
 SHIPPED = [(p.parent.parent.name, p.parent.name) for p in sorted(MODELS_ROOT.glob(f"*/*/{META_FILE}"))]
+# the models of the recipe (#16: bench-paper's look, randomised, the coarse family over the wide region);
+# the others are the earlier recipe's (the studio look of sim, +-25 mm)
+RECIPE = {(o, f) for o, f in SHIPPED if f in ("planar", "cone")} | {
+    ("cube", "planar-rot"),
+    ("cube", "cone-rot"),
+}
 MAX_T_AT_P0_M = {"planar": 0.005, "cone": 0.012, "planar-rot": 0.005, "cone-rot": 0.005}
+MAX_T_AT_P0_WIDE_CONE_M = 0.012
+
+
+def condition(name: str, family: str) -> str:
+    """The look the model was trained in."""
+    return "bench-paper" if (name, family) in RECIPE else "sim"
+
+
+def wide_cone(name: str, family: str) -> bool:
+    """A coarse model over the paper's whole placement region (417 mm), not +-25 mm."""
+    return (name, family) in RECIPE and Family.parse(family).is_cone
+
+
 MAX_ROT_AT_P0_DEG = 5.0
 MAX_CONE_PROBE_SHARE = 0.85  # the wide-region cone: closer to the truth than answering zero
 PROBE_ASIDE_M = 0.012  # base x (the tool's x at P0)
@@ -83,8 +104,8 @@ def views(tmp_path_factory):
     corrections). One twin per object, closed before the models run."""
     data_root = tmp_path_factory.mktemp("shipped_models_p0")
     out = {}
-    for name, condition in sorted({(obj, CONDITION[family]) for obj, family in SHIPPED}):
-        profile = profile_for_object(load_profile(condition), name)
+    for name, look in sorted({(obj, condition(obj, family)) for obj, family in SHIPPED}):
+        profile = profile_for_object(load_profile(look), name)
         cell = build_twin_cell(profile, image_size_px=render_size_px(profile))
         try:
             p0 = teach(profile, Paths.of(profile, data_root=data_root), name, cell=cell.as_cell(),
@@ -100,7 +121,7 @@ def views(tmp_path_factory):
                 probes[key] = (cell.camera.render_now(), correction_to_p0(tcp, p0.pose)[0])
         finally:
             cell.close()
-        out[name, condition] = (profile, at_p0, probes)
+        out[name, look] = (profile, at_p0, probes)
     return out
 
 
@@ -114,7 +135,7 @@ def test_the_store_ships_a_model_for_every_twin_object():
 
 @pytest.mark.parametrize(("name", "family"), SHIPPED, ids=[f"{o}-{f}" for o, f in SHIPPED])
 def test_a_shipped_model_predicts_almost_nothing_at_p0(views, name, family):
-    profile, at_p0, probes = views[name, CONDITION[family]]
+    profile, at_p0, probes = views[name, condition(name, family)]
     with inference_threads(profile.controller.inference_threads):  # as the loop runs it (1 thread)
         model = load_stage_model(ModelStore(MODELS_ROOT), name, family, profile.controller)
         correction = model.predict(at_p0)
@@ -122,12 +143,12 @@ def test_a_shipped_model_predicts_almost_nothing_at_p0(views, name, family):
         probe = model.predict(probe_image)
     t_m = np.asarray(correction.t_xyz_m, dtype=float)
     assert np.all(np.isfinite(t_m)) and np.all(np.isfinite(correction.q_wxyz))
-    assert np.linalg.norm(t_m) < MAX_T_AT_P0_M[family], (
-        f"{name}/{family} at P0: t = {np.round(t_m * 1e3, 2)} mm"
-    )
+    bound_at_p0 = MAX_T_AT_P0_WIDE_CONE_M if wide_cone(name, family) else MAX_T_AT_P0_M[family]
+    assert np.linalg.norm(t_m) < bound_at_p0, f"{name}/{family} at P0: t = {np.round(t_m * 1e3, 2)} mm"
     angle = rotation_angle_deg(correction.q_wxyz)
     assert angle < MAX_ROT_AT_P0_DEG, f"{name}/{family} at P0: rotation {angle:.2f} deg"
     # it does see: a pose inside its training region gets roughly its true correction
     error = float(np.linalg.norm(np.asarray(probe.t_xyz_m) - truth))
-    bound = MAX_CONE_PROBE_SHARE * float(np.linalg.norm(truth)) if family == "cone" else MAX_PROBE_ERROR_M
+    wide = wide_cone(name, family)
+    bound = MAX_CONE_PROBE_SHARE * float(np.linalg.norm(truth)) if wide else MAX_PROBE_ERROR_M
     assert error < bound, f"{name}/{family} {PROBE_ASIDE_M * 1e3:.0f} mm aside: {error * 1e3:.1f} mm"
