@@ -69,7 +69,7 @@ OLD_DEMO_SETTINGS: dict[str, dict[str, Any]] = {
     },
     "trials": {"start_height_m": 0.12, "start_offset_m": 0.02, "object_offset_m": 0.015},
 }
-OBJECT_SYMMETRY_DEG = {"cube": 90.0, "prism": 60.0, "cylinder": 0.0, "bottle": 0.0}
+OBJECT_SYMMETRY_DEG = {"cube": 90.0, "prism": 0.0, "cylinder": 0.0, "bottle": 0.0}
 OLD_DEMO_YAW_SETTINGS: dict[str, dict[str, Any]] = {
     "collect.planar_rot": {
         "side_m": 0.05, "rows": 5, "speed_mps": 0.04, "rot_speed_radps": 0.6, "yaw_range_deg": 45.0,
@@ -105,7 +105,7 @@ def _old_demo_profile(profile: Any, sizes: Any, object_name: str | None, with_ya
     profile = _old_replace(profile, "train", {"epochs": epochs, "early_stop_patience_epochs": patience})
     if object_name:
         profile = _old_replace(profile, "scene", {"object": object_name})
-    if with_yaw:  # since #16: the yaw heads learn modulo the object's grasp symmetry (cube 90, prism 60 deg)
+    if with_yaw:  # since #16: the yaw heads learn modulo the object's symmetry (the cube's 90 deg)
         profile = _old_replace(
             profile, "train", {"yaw_symmetry_deg": OBJECT_SYMMETRY_DEG[profile.scene.object]}
         )

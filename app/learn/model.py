@@ -105,7 +105,7 @@ def parse_arch(
         except ValueError as exc:
             raise ConfigError(
                 f"[train] yaw_symmetry_deg: {exc}; use a whole fraction of a turn (90 for a square, "
-                "60 or 120 for a triangle), or 0 for none"
+                "120 for a triangle), or 0 for none"
             ) from None
     return ArchSpec(
         input_size_px=int(input_size_px),

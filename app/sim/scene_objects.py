@@ -32,9 +32,15 @@ class ObjectSpec:
     body_rgb: tuple[float, float, float]  # the object's own colour (what ``paint`` gets by default)
     paint: Painter
     # the smallest turn about the vertical after which the parallel gripper (itself symmetric under a
-    # half turn) holds the object the same way: the cube 90 deg, the triangular prism 60 deg (its 120 deg
-    # and the gripper's 180 deg), round objects 0 (any turn)
+    # half turn) holds the object the same way: the cube 90 deg, the hexagonal prism 60 deg, round
+    # objects 0 (any turn)
     grasp_yaw_symmetry_deg: float = 360.0
+    # the turn after which both the wrist image and the grasp repeat: what a yaw head may learn modulo
+    # ([train] yaw_symmetry_deg; the demo's --yaw sets it from here). The cube 90 deg; 360 (none) where
+    # no turn inside a +-45 deg range repeats both: the prism's hexagon grasps alike every 60 deg but its
+    # checkered top repeats only every half turn, and folding its labels at 60 deg measured 70 % grasped,
+    # 16 % accurate (bench/RESULTS.md)
+    label_yaw_symmetry_deg: float = 360.0
 
     @property
     def texture_name(self) -> str:
@@ -180,6 +186,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         (0.035, 0.035, 0.04),
         lambda rgb: tx.noisy_flat(rgb, 0.2),
         grasp_yaw_symmetry_deg=90.0,
+        label_yaw_symmetry_deg=90.0,
     ),
     "cylinder": ObjectSpec(
         "cylinder",

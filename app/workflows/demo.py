@@ -135,18 +135,17 @@ def demo_profile(
 
 
 def with_object_symmetry(profile: Profile) -> Profile:
-    """The profile whose yaw heads learn the yaw modulo the twin object's grasp symmetry (the cube's
-    90 deg, the hexagonal prism's 60), unless it sets ``[train] yaw_symmetry_deg`` itself; round objects
-    (and none) keep the plain yaw."""
+    """The profile whose yaw heads learn the yaw modulo the twin object's symmetry (the turn after which
+    its image and its grasp both repeat: the cube's 90 deg), unless it sets ``[train] yaw_symmetry_deg``
+    itself; the other objects keep the plain yaw."""
     from app.sim.scene_objects import object_spec
 
-    symmetry = float(object_spec(profile.scene.object).grasp_yaw_symmetry_deg)
+    symmetry = float(object_spec(profile.scene.object).label_yaw_symmetry_deg)
     if profile.train.yaw_symmetry_deg > 0 or not 0 < symmetry < 360:
         return profile
     return profile.with_overrides(
         {"train": {"yaw_symmetry_deg": symmetry}},
-        reason=f"the {profile.scene.object}'s grasp symmetry: the yaw heads learn the yaw modulo "
-        f"{symmetry:g} deg",
+        reason=f"the {profile.scene.object}'s symmetry: the yaw heads learn the yaw modulo {symmetry:g} deg",
     )
 
 

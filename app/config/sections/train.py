@@ -35,8 +35,8 @@ class TrainConfig:
         0.0,
         0.0,
         180.0,
-        "the object looks and grasps alike every so many degrees of yaw (90: a square part, 60: a "
-        "triangular one with the gripper's half turn); the yaw head (arch +yaw) then learns the yaw "
+        "the object looks (in the wrist image) and grasps alike every so many degrees of yaw (90: a "
+        "plain square part; both must repeat); the yaw head (arch +yaw) then learns the yaw "
         "modulo it, the nearest equivalent turn, so the ends of a +-45 deg range are not averaged; the "
         "other heads ignore it; 0 = none",
     )
