@@ -8,10 +8,10 @@ everything cannot pass, one pose inside its training region, 12 mm aside of P0 (
 above it too), must get closer to its true correction than zero is.
 
 Two recipes are shipped (README, bench/RESULTS.md):
-- planar and cone (#16, profiles/demo-recipe.toml), and the cube's planar-rot and cone-rot (with
-  profiles/demo-recipe-yaw.toml, +-45 deg, the yaw modulo 90 deg): trained in bench-paper's look with a
-  new randomised scene per segment, the coarse families over the whole region the paper's placement
-  needs (a 417 mm square);
+- planar and cone (#16, profiles/demo-recipe.toml), and the cube's and the cylinder's planar-rot and
+  cone-rot (with profiles/demo-recipe-yaw.toml, +-45 deg; the cube's yaw modulo 90 deg): trained in
+  bench-paper's look with a new randomised scene per segment, the coarse families over the whole
+  region the paper's placement needs (a 417 mm square);
 - the other objects' planar-rot and cone-rot (the earlier recipe): the sim profile's studio look,
   +-25 mm, +-30 deg.
 
@@ -21,16 +21,16 @@ Measured (|t| at P0 mm, rotation at P0 deg, probe error mm):
 object      planar            cone              planar-rot        cone-rot
 ==========  ================  ================  ================  ================
 cube        2.84, 0.07, 3.1   5.79, 0.01, 50.3  2.20, 3.56, 1.8   7.80, 0.03, 42.0
-cylinder    2.27, 0.02, 3.6   8.12, 0.02, 52.2  1.19, 0.61, -     1.40, 0.03, -
+cylinder    2.27, 0.02, 3.6   8.12, 0.02, 52.2  2.81, 1.17, 3.1   2.52, 0.28, 41.0
 prism       3.51, 0.07, 4.2   5.44, 0.01, 55.6  0.73, 0.81, -     0.97, 0.05, -
 bottle      2.95, 0.12, 1.9   3.38, 0.14, 54.3  2.23, 1.80, -     1.07, 0.10, -
 ==========  ================  ================  ================  ================
 
-(The cube's rotation families: measured 2026-12-25.) The wide-region coarse models are coarse: about
-40-55 mm off at the probe (71 mm from P0), as their validation error (44-52 mm mean) says; the closed
-loop still grasps because it corrects again as it descends and the planar model finishes
-(bench/RESULTS.md). Bounds: at P0 5 mm (a wide-region coarse model 12 mm), 5 deg; the probe within 8 mm
-(the others), 0.85 x the true correction (a wide-region coarse model).
+(The cube's and cylinder's rotation families: measured 2026-12-25.) The wide-region coarse models
+are coarse: 41-56 mm off at the probe (71 mm from P0), as their validation error (44-53 mm mean) says;
+the closed loop still grasps because it corrects again as it descends and the planar model finishes
+(bench/RESULTS.md). Bounds: at P0 5 mm (a wide-region coarse model 12 mm), 5 deg; the probe within
+8 mm (the others), 0.85 x the true correction (a wide-region coarse model).
 """
 
 from __future__ import annotations
@@ -61,10 +61,7 @@ MODELS_ROOT = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = [(p.parent.parent.name, p.parent.name) for p in sorted(MODELS_ROOT.glob(f"*/*/{META_FILE}"))]
 # the models of the recipe (#16: bench-paper's look, randomised, the coarse family over the wide region);
 # the others are the earlier recipe's (the studio look of sim, +-25 mm)
-RECIPE = {(o, f) for o, f in SHIPPED if f in ("planar", "cone")} | {
-    ("cube", "planar-rot"),
-    ("cube", "cone-rot"),
-}
+RECIPE = {(o, f) for o, f in SHIPPED if f in ("planar", "cone") or o in ("cube", "cylinder")}
 MAX_T_AT_P0_M = {"planar": 0.005, "cone": 0.012, "planar-rot": 0.005, "cone-rot": 0.005}
 MAX_T_AT_P0_WIDE_CONE_M = 0.012
 
