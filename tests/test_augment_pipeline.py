@@ -217,16 +217,17 @@ def test_the_normalisation_is_saved_with_the_model_and_old_models_read_as_datase
 
 
 def test_the_shipped_models_read_back_with_the_normalisation_they_were_made_with():
-    """planar / cone: the demo's recipe (per-image input, #16); the rotation families: the earlier one,
-    saved before input_norm existed, which reads back as the dataset normalisation."""
+    """planar / cone, and the cube's and cylinder's rotation families: the demo's recipe (per-image input,
+    #16); the other rotation families: the earlier one, saved before input_norm existed, which reads back
+    as the dataset normalisation."""
     root = Path(__file__).resolve().parents[1] / "models"
     metas = sorted(root.glob(f"*/*/{META_FILE}"))
     assert metas
     for path in metas:
         stored = json.loads(path.read_text())["normalisation"]
         norm = Normalisation.from_dict(stored)
-        family = path.parent.name
-        if family.endswith("-rot"):
+        family, name = path.parent.name, path.parent.parent.name
+        if family.endswith("-rot") and name not in ("cube", "cylinder"):
             assert "input_norm" not in stored and norm.input_norm == "dataset", path
         else:
             assert norm.input_norm == "per_image", path
