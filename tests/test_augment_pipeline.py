@@ -227,7 +227,7 @@ def test_the_shipped_models_read_back_with_the_normalisation_they_were_made_with
         stored = json.loads(path.read_text())["normalisation"]
         norm = Normalisation.from_dict(stored)
         family, name = path.parent.name, path.parent.parent.name
-        if family.endswith("-rot") and name not in ("cube", "cylinder"):
+        if family.endswith("-rot") and name not in ("cube", "cylinder", "bottle"):
             assert "input_norm" not in stored and norm.input_norm == "dataset", path
         else:
             assert norm.input_norm == "per_image", path

@@ -8,8 +8,8 @@ everything cannot pass, one pose inside its training region, 12 mm aside of P0 (
 above it too), must get closer to its true correction than zero is.
 
 Two recipes are shipped (README, bench/RESULTS.md):
-- planar and cone (#16, profiles/demo-recipe.toml), and the cube's and the cylinder's planar-rot and
-  cone-rot (with profiles/demo-recipe-yaw.toml, +-45 deg; the cube's yaw modulo 90 deg): trained in
+- planar and cone (#16, profiles/demo-recipe.toml), and the cube's, cylinder's and bottle's planar-rot
+  and cone-rot (with profiles/demo-recipe-yaw.toml, +-45 deg; the cube's yaw modulo 90 deg): trained in
   bench-paper's look with a new randomised scene per segment, the coarse families over the whole
   region the paper's placement needs (a 417 mm square);
 - the other objects' planar-rot and cone-rot (the earlier recipe): the sim profile's studio look,
@@ -23,14 +23,14 @@ object      planar            cone              planar-rot        cone-rot
 cube        2.84, 0.07, 3.1   5.79, 0.01, 50.3  2.20, 3.56, 1.8   7.80, 0.03, 42.0
 cylinder    2.27, 0.02, 3.6   8.12, 0.02, 52.2  2.81, 1.17, 3.1   2.52, 0.28, 41.0
 prism       3.51, 0.07, 4.2   5.44, 0.01, 55.6  0.73, 0.81, -     0.97, 0.05, -
-bottle      2.95, 0.12, 1.9   3.38, 0.14, 54.3  2.23, 1.80, -     1.07, 0.10, -
+bottle      2.95, 0.12, 1.9   3.38, 0.14, 54.3  1.98, 4.94, 3.9   4.65, 0.39, 53.8
 ==========  ================  ================  ================  ================
 
-(The cube's and cylinder's rotation families: measured 2026-12-25.) The wide-region coarse models
-are coarse: 41-56 mm off at the probe (71 mm from P0), as their validation error (44-53 mm mean) says;
-the closed loop still grasps because it corrects again as it descends and the planar model finishes
-(bench/RESULTS.md). Bounds: at P0 5 mm (a wide-region coarse model 12 mm), 5 deg; the probe within
-8 mm (the others), 0.85 x the true correction (a wide-region coarse model).
+(The rotation families of the cube, cylinder and bottle: measured 2026-12-25.) The wide-region coarse
+models are coarse: 41-56 mm off at the probe (71 mm from P0), as their validation error (44-53 mm mean)
+says; the closed loop still grasps because it corrects again as it descends and the planar model
+finishes (bench/RESULTS.md). Bounds: at P0 5 mm (a wide-region coarse model 12 mm), 5 deg (a round
+object 15); the probe within 8 mm (the others), 0.85 x the true correction (a wide-region coarse model).
 """
 
 from __future__ import annotations
@@ -53,6 +53,7 @@ from app.geometry import pose_to_matrix
 from app.kinematics import inverse
 from app.learn.store import META_FILE, ModelStore
 from app.sim import OBJECT_NAMES, build_twin_cell
+from app.sim.scene_objects import object_spec
 from app.workflows.dataset_runs import render_size_px
 from app.workflows.paths import Paths
 from app.workflows.teach import teach
@@ -61,7 +62,7 @@ MODELS_ROOT = Path(__file__).resolve().parents[1] / "models"
 SHIPPED = [(p.parent.parent.name, p.parent.name) for p in sorted(MODELS_ROOT.glob(f"*/*/{META_FILE}"))]
 # the models of the recipe (#16: bench-paper's look, randomised, the coarse family over the wide region);
 # the others are the earlier recipe's (the studio look of sim, +-25 mm)
-RECIPE = {(o, f) for o, f in SHIPPED if f in ("planar", "cone") or o in ("cube", "cylinder")}
+RECIPE = {(o, f) for o, f in SHIPPED if f in ("planar", "cone") or o in ("cube", "cylinder", "bottle")}
 MAX_T_AT_P0_M = {"planar": 0.005, "cone": 0.012, "planar-rot": 0.005, "cone-rot": 0.005}
 MAX_T_AT_P0_WIDE_CONE_M = 0.012
 
@@ -77,6 +78,9 @@ def wide_cone(name: str, family: str) -> bool:
 
 
 MAX_ROT_AT_P0_DEG = 5.0
+# a round object looks and grasps the same at any turn: its yaw is unseen, a rotation model's answer
+# for it arbitrary within its training range, and harmless; this bound only catches a broken one
+MAX_ROT_AT_P0_ROUND_DEG = 15.0
 MAX_CONE_PROBE_SHARE = 0.85  # the wide-region cone: closer to the truth than answering zero
 PROBE_ASIDE_M = 0.012  # base x (the tool's x at P0)
 PROBE_ABOVE_CONE_M = 0.07
@@ -143,7 +147,10 @@ def test_a_shipped_model_predicts_almost_nothing_at_p0(views, name, family):
     bound_at_p0 = MAX_T_AT_P0_WIDE_CONE_M if wide_cone(name, family) else MAX_T_AT_P0_M[family]
     assert np.linalg.norm(t_m) < bound_at_p0, f"{name}/{family} at P0: t = {np.round(t_m * 1e3, 2)} mm"
     angle = rotation_angle_deg(correction.q_wxyz)
-    assert angle < MAX_ROT_AT_P0_DEG, f"{name}/{family} at P0: rotation {angle:.2f} deg"
+    round_object = object_spec(name).grasp_yaw_symmetry_deg == 0
+    assert angle < (MAX_ROT_AT_P0_ROUND_DEG if round_object else MAX_ROT_AT_P0_DEG), (
+        f"{name}/{family} at P0: rotation {angle:.2f} deg"
+    )
     # it does see: a pose inside its training region gets roughly its true correction
     error = float(np.linalg.norm(np.asarray(probe.t_xyz_m) - truth))
     wide = wide_cone(name, family)
