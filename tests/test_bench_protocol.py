@@ -8,6 +8,8 @@ fail. A condition the blind grasp passes measures the gripper, not vision.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 from c2f_fixtures import twin_profile, write_profile
@@ -53,14 +55,22 @@ def paths(tmp_path_factory, profile):
     return p
 
 
+@contextmanager
+def scene_at_the_start_pose(profile, paths, image_size_px):
+    """(cell, trial scene) with the arm at the paper's start pose, 12 cm above the cube's P0."""
+    p0 = ensure_p0(profile, paths, "cube")
+    cell = open_cell(profile, image_size_px)
+    try:
+        runner = TrialRunner(cell, profile, p0, None, None, None)
+        runner.move_to(offset_to_pose(p0.pose, np.array([0.0, 0.0, 0.12, 0.0])))
+        yield cell, TwinScene.of(cell.truth, p0, profile)
+    finally:
+        cell.close()
+
+
 def test_a_paper_placement_never_puts_the_object_outside_the_start_view(profile, paths):
     view_profile = profile.with_overrides({"trials": {"placement": "view"}}, "test")
-    p0 = ensure_p0(view_profile, paths, "cube")
-    cell = open_cell(view_profile, (160, 120))
-    try:
-        runner = TrialRunner(cell, view_profile, p0, None, None, None)
-        runner.move_to(offset_to_pose(p0.pose, np.array([0.0, 0.0, 0.12, 0.0])))
-        scene = TwinScene.of(cell.truth, p0, view_profile)
+    with scene_at_the_start_pose(view_profile, paths, (160, 120)) as (cell, scene):
         view = scene.start_view()
         rng = np.random.default_rng(7)
         offsets = []
@@ -85,8 +95,6 @@ def test_a_paper_placement_never_puts_the_object_outside_the_start_view(profile,
         rows, cols = np.nonzero(dark[: int(0.66 * image.shape[0])])  # above the fingers
         assert len(rows) > 50
         assert abs(cols.mean() - image.shape[1] / 2) < 6 and abs(rows.mean() - image.shape[0] / 2) < 6
-    finally:
-        cell.close()
 
 
 def _yaw_sin_cos(pose: np.ndarray) -> tuple[float, float]:
@@ -163,12 +171,7 @@ def test_a_paper_placement_keeps_the_open_fingers_clear_of_the_clutter(profile, 
     cluttered = profile.with_overrides(
         {"trials": {"placement": "view"}, "scene": {"clutter_count": 3, "clutter_clearance_m": 0.04}}, "test"
     )
-    p0 = ensure_p0(cluttered, paths, "cube")
-    cell = open_cell(cluttered, (96, 72))
-    try:
-        runner = TrialRunner(cell, cluttered, p0, None, None, None)
-        runner.move_to(offset_to_pose(p0.pose, np.array([0.0, 0.0, 0.12, 0.0])))
-        scene = TwinScene.of(cell.truth, p0, cluttered)
+    with scene_at_the_start_pose(cluttered, paths, (96, 72)) as (cell, scene):
         keep = scene.keep_clear()
         assert keep is not None and len(keep.footprints) == 3
         assert keep.radius_m >= cluttered.gripper.open_width_mm / 2e3  # the open fingers, not just the cube
@@ -182,8 +185,6 @@ def test_a_paper_placement_keeps_the_open_fingers_clear_of_the_clutter(profile, 
             xy = np.asarray(scene.place(rng, 0.0, 0.0)["object_pose_in_base"])[:2]
             for x, y, r in keep.footprints:
                 assert np.hypot(xy[0] - x, xy[1] - y) >= keep.radius_m + r, (xy, (x, y, r))
-    finally:
-        cell.close()
 
 
 def test_the_yaw_accuracy_is_taken_modulo_the_grasp_symmetry_of_the_object():

@@ -44,7 +44,7 @@ def yaw_representation(symmetry_deg: float) -> str:
     order = 360.0 / symmetry_deg
     if abs(order - round(order)) > 1e-6:
         raise ValueError(f"a yaw symmetry of {symmetry_deg} deg does not divide 360 deg")
-    return "yaw" if round(order) == 1 else f"yaw/{round(order)}"
+    return f"yaw/{round(order)}"
 
 
 def head_size(representation: str) -> int:
@@ -67,10 +67,14 @@ def nearest_equivalent(q_true: np.ndarray, q_pred: np.ndarray, representation: s
         return q_true
     step = symmetry_rad(representation)
     diff = yaw_of_quats(q_pred) - yaw_of_quats(q_true)
-    turns = np.round(diff / step) * step
-    zeros = np.zeros_like(turns)
-    spin = np.stack([np.cos(turns / 2), zeros, zeros, np.sin(turns / 2)], axis=-1)
-    return canonical_quats(quat_multiply(q_true, spin))
+    return canonical_quats(quat_multiply(q_true, z_quats(np.round(diff / step) * step)))
+
+
+def z_quats(angle_rad: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions of turns by ``angle_rad`` about z."""
+    half = np.asarray(angle_rad, dtype=np.float64) / 2
+    zeros = np.zeros_like(half)
+    return np.stack([np.cos(half), zeros, zeros, np.sin(half)], axis=-1)
 
 
 def canonical_quats(q_wxyz: np.ndarray) -> np.ndarray:
@@ -176,9 +180,7 @@ def decode_rotation(head: np.ndarray, representation: str, yaw_gain: float = 1.0
         return matrices_to_quats(gram_schmidt_np(head))
     k = yaw_order(representation)
     if k:
-        yaw = np.arctan2(head[..., 0], head[..., 1]) / k * yaw_gain
-        zeros = np.zeros_like(yaw)
-        return canonical_quats(np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=-1))
+        return canonical_quats(z_quats(np.arctan2(head[..., 0], head[..., 1]) / k * yaw_gain))
     raise ValueError(f"unknown rotation representation {representation!r}")
 
 

@@ -29,7 +29,7 @@ from app.errors import ConfigError
 from app.learn.augment import Augmentation
 from app.learn.averaging import WeightAverage
 from app.learn.loss import pose_loss
-from app.learn.model import build_model, init_output_bias, parse_arch
+from app.learn.model import ArchSpec, build_model, init_output_bias, parse_arch
 from app.learn.preprocess import normalise_inplace
 from app.learn.trainset import prepare
 from app.learn.trainstate import Run, TrainResult, evaluate_prepared, load_resume_state, save_state
@@ -101,6 +101,11 @@ def train_from_dirs(
     return train_model(load_for_training([str(d) for d in dataset_dirs]), cfg, model_dir, **kwargs)
 
 
+def arch_of(cfg: TrainConfig) -> ArchSpec:
+    """The network a ``[train]`` section describes (raises ConfigError on a bad arch string)."""
+    return parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg)
+
+
 def train_model(
     data: TrainingData,
     cfg: TrainConfig,
@@ -119,7 +124,7 @@ def train_model(
     keeps the checkpoint and still saves the best epoch so far).
     """
     device = resolve_device(cfg.device)
-    spec = parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg)
+    spec = arch_of(cfg)
     threads = cpu_threads(cfg.cpu_threads)
     with deterministic_torch(threads):
         torch.manual_seed(cfg.seed)

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from app.errors import HardwareError
 from app.sim.twin import TwinPhysics
@@ -103,6 +104,24 @@ class FastClock:
         pass
 
 
+def interpolated_now(last: tuple[float, float], period_s: float) -> float:
+    """Cell time of a real-time clock whose newest tick was at ``last`` = (sim time, wall time): the wall
+    time since, up to one period (the next tick is due then)."""
+    sim_s, wall_s = last
+    return sim_s + min(period_s, max(0.0, time.perf_counter() - wall_s))
+
+
+def wait_until_wall(clock: Any, predicate: Callable[[], bool], timeout_s: float) -> bool:
+    """A real-time clock's ``wait_until``: one period at a time (``clock.wait_period``) until
+    ``predicate()`` holds (True) or ``timeout_s`` of wall time passed (False)."""
+    deadline = time.perf_counter() + timeout_s
+    while not predicate():
+        if time.perf_counter() >= deadline:
+            return False
+        clock.wait_period()
+    return True
+
+
 class RealtimeClock:
     """Physics paced to the wall clock by a stepping thread, one control period per tick."""
 
@@ -129,8 +148,7 @@ class RealtimeClock:
             self._thread.start()
 
     def now(self) -> float:
-        sim_s, wall_s = self._last
-        return sim_s + min(self.period_s, max(0.0, time.perf_counter() - wall_s))
+        return interpolated_now(self._last, self.period_s)
 
     def sleep(self, duration_s: float) -> None:
         time.sleep(max(0.0, duration_s))
@@ -148,12 +166,7 @@ class RealtimeClock:
             raise HardwareError("the twin's real-time clock is closed: build the cell again")
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = time.perf_counter() + timeout_s
-        while not predicate():
-            if time.perf_counter() >= deadline:
-                return False
-            self.wait_period()
-        return True
+        return wait_until_wall(self, predicate, timeout_s)
 
     def close(self) -> None:
         self._stop.set()

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.errors import HardwareError
+from app.sim.clock import interpolated_now, wait_until_wall
 from app.sim.world_ring import SLOTS, WorldRing
 
 log = logging.getLogger(__name__)
@@ -52,8 +53,7 @@ class MirrorClock:
             self._thread.start()
 
     def now(self) -> float:
-        sim_s, wall_s = self._last
-        return sim_s + min(self.period_s, max(0.0, time.perf_counter() - wall_s))
+        return interpolated_now(self._last, self.period_s)
 
     def sleep(self, duration_s: float) -> None:
         time.sleep(max(0.0, duration_s))
@@ -80,12 +80,7 @@ class MirrorClock:
             self._raise_if_gone()
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = time.perf_counter() + timeout_s
-        while not predicate():
-            if time.perf_counter() >= deadline:
-                return False
-            self.wait_period()
-        return True
+        return wait_until_wall(self, predicate, timeout_s)
 
     def close(self) -> None:
         self._stop.set()

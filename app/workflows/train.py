@@ -57,22 +57,19 @@ def train(
 ) -> TrainOutcome:  # fmt: skip
     """Train on ``dataset_dirs``; ``progress`` hears each epoch (``app.learn.train.EpochStats``)."""
     from app.dataset import load_for_training
-    from app.learn.model import parse_arch
-    from app.learn.train import train_model
+    from app.learn.train import arch_of, train_model
     from app.learn.trainstate import common_meta
 
     if not dataset_dirs:
         raise DatasetError("select at least one dataset to train on")
     changes = dict(overrides or {})
     cfg = dataclasses.replace(train_config_for(profile, family), **changes)
-    parse_arch(
-        cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg
-    )  # a typo fails before the data loads
+    arch_of(cfg)  # a typo fails before the data loads
     data = load_for_training([str(d) for d in dataset_dirs])
     folder, names = model_location(paths.models_root, data.metas, object_name, family, out)
     data_family = names.get("family") or common_meta(data.metas, "family")
     cfg = dataclasses.replace(train_config_for(profile, data_family), **changes)
-    parse_arch(cfg.arch, cfg.input_size_px, cfg.dropout, cfg.fc_widths, cfg.yaw_symmetry_deg)
+    arch_of(cfg)
     stop = cancel or threading.Event()
     result = train_model(
         data, cfg, folder, callback=progress, stop_requested=stop.is_set, resume=resume,
